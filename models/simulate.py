@@ -1,0 +1,231 @@
+"""Adaptive integration of the swimmer under a given field (CasADi CVODES).
+
+The field can be a function of time (built from CasADi operations, so that it can be
+traced symbolically), or samples on the output grid, piecewise constant (the row at
+t_k is applied on [t_k, t_{k+1})) or piecewise linear. It is given in S1's frame
+("body": H∥, H⊥) or in the lab frame ("lab": Hx, Hy). All inputs and outputs of
+:func:`simulate` are physical (s, μm, rad, mT); :func:`simulate_nd` is the same in
+nondimensional units for ``ocp``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+
+from models.params import SwimmerParams
+from models.swimmer import SwimmerModel, build_model
+
+Frame = Literal["body", "lab"]
+FieldKind = Literal["pwc", "pwl"]
+
+DEFAULT_RTOL: float = 1e-10
+"""Relative tolerance of CVODES."""
+DEFAULT_ATOL: float = 1e-12
+"""Absolute tolerance of CVODES (nondimensional states: ℓ and rad)."""
+MAX_NUM_STEPS: int = 200_000
+"""CVODES steps allowed between two output times."""
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """A simulated trajectory.
+
+    Attributes:
+        t: output times (s for :func:`simulate`, τ for :func:`simulate_nd`).
+        Z: states at ``t``, shape (len(t), n+2); rows after a failure are NaN.
+        success: True when the whole grid was integrated.
+        status: "completed" or "integrator_failed".
+        message: the integrator's message on failure, "" otherwise.
+        t_fail: the last time reached on failure (same unit as ``t``), else None.
+    """
+
+    t: np.ndarray
+    Z: np.ndarray
+    success: bool
+    status: str
+    message: str = ""
+    t_fail: float | None = None
+
+
+def _as_grid(t: np.ndarray) -> np.ndarray:
+    grid = np.asarray(t, dtype=float).ravel()
+    if grid.size < 2:
+        raise ValueError(f"t must have at least 2 times, got {grid.size}")
+    if not np.all(np.isfinite(grid)):
+        raise ValueError(f"t must be finite, got {grid}")
+    if np.any(np.diff(grid) <= 0):
+        k = int(np.argmax(np.diff(grid) <= 0))
+        raise ValueError(f"t must be strictly increasing; t[{k}]={grid[k]} >= t[{k + 1}]={grid[k + 1]}")
+    return grid
+
+
+def _field_samples(H: np.ndarray, n_times: int, kind: FieldKind) -> np.ndarray:
+    arr = np.asarray(H, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"field samples must have shape (K, 2), got {arr.shape}")
+    need = n_times - 1 if kind == "pwc" else n_times
+    if kind == "pwc" and arr.shape[0] == n_times:
+        arr = arr[:-1]  # the last row would apply after the final time
+    if arr.shape[0] != need:
+        raise ValueError(f"{kind} field needs {need} samples for {n_times} times, got {arr.shape[0]}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("field samples contain NaN or inf")
+    return arr
+
+
+def _integrator(
+    model: SwimmerModel, grid: np.ndarray, frame: Frame, field_fn: Callable | None, rtol: float, atol: float
+) -> ca.Function:
+    """CVODES on ``grid`` (nondimensional); H = u[0:2] + t·u[2:4] unless ``field_fn``."""
+    Z = ca.SX.sym("Z", model.nx)
+    t = ca.SX.sym("t")
+    u = ca.SX.sym("u", 4)
+    if field_fn is None:
+        H = u[0:2] + t * u[2:4]
+    else:
+        H = field_fn(t)
+    dyn = model.dynamics if frame == "body" else model.dynamics_lab
+    dae = {"x": Z, "t": t, "ode": dyn(Z, H)}
+    if field_fn is None:
+        dae["u"] = u
+    opts = {"abstol": atol, "reltol": rtol, "max_num_steps": MAX_NUM_STEPS}
+    return ca.integrator("sim", "cvodes", dae, float(grid[0]), [float(g) for g in grid[1:]], opts)
+
+
+def simulate_nd(
+    model: SwimmerModel,
+    Z0: np.ndarray,
+    t: np.ndarray,
+    field: Callable | np.ndarray,
+    *,
+    frame: Frame = "body",
+    kind: FieldKind = "pwc",
+    rtol: float = DEFAULT_RTOL,
+    atol: float = DEFAULT_ATOL,
+) -> SimulationResult:
+    """Integrate the nondimensional swimmer (t in τ, Z in ℓ and rad, H in H₀).
+
+    ``field`` is either a callable t ↦ 2-vector written with CasADi operations
+    (t in τ), or samples (see module doc). Integrator failure is reported in the
+    result, with the trajectory up to the last output time reached.
+    """
+    if frame not in ("body", "lab"):
+        raise ValueError(f"frame must be 'body' or 'lab', got {frame!r}")
+    if kind not in ("pwc", "pwl"):
+        raise ValueError(f"kind must be 'pwc' or 'pwl', got {kind!r}")
+    grid = _as_grid(t)
+    z0 = np.asarray(Z0, dtype=float).ravel()
+    if z0.shape != (model.nx,):
+        raise ValueError(f"Z0 must have {model.nx} entries, got {z0.shape[0]}")
+    if not np.all(np.isfinite(z0)):
+        raise ValueError(f"Z0 must be finite, got {z0}")
+    if callable(field):
+        field_fn = _checked_field_fn(field)
+        U = None
+    else:
+        field_fn = None
+        H = _field_samples(field, grid.size, kind)
+        if kind == "pwc":
+            U = np.hstack([H, np.zeros_like(H)])
+        else:
+            slope = np.diff(H, axis=0) / np.diff(grid)[:, None]
+            U = np.hstack([H[:-1] - grid[:-1, None] * slope, slope])
+    F = _integrator(model, grid, frame, field_fn, rtol, atol)
+    out = np.full((grid.size, model.nx), np.nan)
+    out[0] = z0
+    try:
+        args = {"x0": z0} if U is None else {"x0": z0, "u": U.T}
+        out[1:] = np.array(F(**args)["xf"]).T
+        return SimulationResult(grid, out, True, "completed")
+    except RuntimeError as err:
+        message = str(err).strip().splitlines()[-1] if str(err).strip() else "integrator failed"
+    # Failure: step through the grid to keep what was computed.
+    z = z0
+    for k in range(grid.size - 1):
+        Fk = _integrator(model, grid[k : k + 2], frame, field_fn, rtol, atol)
+        try:
+            args = {"x0": z} if U is None else {"x0": z, "u": U[k]}
+            z = np.array(Fk(**args)["xf"]).ravel()
+        except RuntimeError:
+            return SimulationResult(grid, out, False, "integrator_failed", message, float(grid[k]))
+        out[k + 1] = z
+    return SimulationResult(grid, out, False, "integrator_failed", message, float(grid[-1]))
+
+
+def _checked_field_fn(field: Callable) -> Callable:
+    t = ca.SX.sym("t")
+    try:
+        H = ca.vertcat(*field(t)) if isinstance(field(t), (list, tuple)) else field(t)
+    except Exception as err:  # the user's callable, not ours
+        raise ValueError(
+            f"field callable must accept a CasADi symbol and use CasADi operations "
+            f"(casadi.sin, not numpy.sin): {err}"
+        ) from None
+    if H.shape != (2, 1):
+        raise ValueError(f"field callable must return 2 components, got shape {H.shape}")
+    return ca.Function("field", [t], [H])
+
+
+def simulate(
+    params: SwimmerParams | SwimmerModel,
+    Z0: np.ndarray,
+    t: np.ndarray,
+    field: Callable | np.ndarray,
+    *,
+    frame: Frame = "body",
+    kind: FieldKind = "pwc",
+    rtol: float = DEFAULT_RTOL,
+    atol: float = DEFAULT_ATOL,
+) -> SimulationResult:
+    """Integrate the swimmer in physical units.
+
+    Args:
+        params: the swimmer (or its already built model).
+        Z0: initial state (x μm, y μm, θ rad, α rad …).
+        t: output times in s, strictly increasing.
+        field: mT; a callable of t in s built from CasADi operations, or samples
+            of shape (len(t)−1 or len(t), 2) for "pwc", (len(t), 2) for "pwl".
+        frame: "body" (H∥, H⊥ in S1's frame) or "lab" (Hx, Hy).
+        kind: "pwc" (piecewise constant) or "pwl" (piecewise linear) samples.
+
+    Returns:
+        SimulationResult with t in s and Z in μm and rad.
+    """
+    model = params if isinstance(params, SwimmerModel) else build_model(params)
+    sc = model.params.scales
+    z0 = np.asarray(Z0, dtype=float).ravel().copy()
+    if z0.shape == (model.nx,):
+        z0[:2] /= sc.length_um
+    grid = _as_grid(t) / sc.time_s
+    if callable(field):
+        user = field
+
+        def field_nd(tn: ca.SX) -> ca.SX:
+            h = user(tn * sc.time_s)
+            h = ca.vertcat(*h) if isinstance(h, (list, tuple)) else h
+            return h / sc.field_mT
+
+        fld: Callable | np.ndarray = field_nd
+    else:
+        fld = np.asarray(field, dtype=float) / sc.field_mT
+    res = simulate_nd(model, z0, grid, fld, frame=frame, kind=kind, rtol=rtol, atol=atol)
+    Z = res.Z.copy()
+    Z[:, :2] *= sc.length_um
+    t_fail = None if res.t_fail is None else res.t_fail * sc.time_s
+    return SimulationResult(res.t * sc.time_s, Z, res.success, res.status, res.message, t_fail)
+
+
+def elastic_energy_nd(params: SwimmerParams, alpha: np.ndarray) -> np.ndarray:
+    """½ Σ κ_j (α_j − α_j^rest)² in κ₁·rad² (nondimensional), per row of ``alpha``."""
+    a = np.atleast_2d(alpha)
+    k = np.asarray(params.stiffness_nd)
+    rest = np.asarray(params.rest_angles_rad)
+    return 0.5 * np.sum(k * (a - rest) ** 2, axis=1)
+
+
+__all__ = ["SimulationResult", "simulate", "simulate_nd", "elastic_energy_nd"]

@@ -1,0 +1,1 @@
+"""How to steer the swimmer: paths, the explicit method, collocation, linear analysis."""

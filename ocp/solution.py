@@ -1,0 +1,260 @@
+"""The Solution record shared by every method (explicit tracking, collocation, linear).
+
+Physical units throughout (s, μm, rad, mT). A Solution holds the time grid, the states
+at its times, the body-frame field (row k applied on [t_k, t_{k+1}) for piecewise
+constant fields, the sampled value for continuous ones), the reference path on the
+grid, figures of merit and solver statistics. It saves itself as ``STEM.csv`` (the
+trajectory, columns ``t,x,y,theta,alpha1,…,H_par,H_perp,Hx,Hy``) and ``STEM.json``
+(everything else), each written atomically, and loads back.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path as FsPath
+from typing import Any
+
+import numpy as np
+
+from models.params import SwimmerParams
+
+SOLUTION_FORMAT_VERSION: int = 1
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder, then rename."""
+    target = FsPath(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _jsonable(value: Any) -> Any:
+    """Numpy scalars/arrays to plain Python; non-finite floats to None."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def to_json(data: dict[str, Any]) -> str:
+    """JSON text of ``data`` (numpy converted, NaN/inf as null), indented."""
+    return json.dumps(_jsonable(data), indent=2, sort_keys=False) + "\n"
+
+
+@dataclass
+class Solution:
+    """A trajectory with its fields, from any method.
+
+    Attributes:
+        method: "explicit", "ocp", "linear", …
+        params: the swimmer.
+        t: times (s), shape (K,).
+        Z: states (K, n+2): x, y in μm, angles in rad.
+        H: body-frame field (K, 2) in mT: (H∥, H⊥).
+        p_ref: reference positions (K, 2) in μm, or None.
+        D: D(α) along Z, nondimensional (units D₀), shape (K,).
+        status: "completed", "Solve_Succeeded", an event name, "interrupted", …
+        success: whether the method reached what it was asked.
+        control: "piecewise_constant" or "continuous" (how to read H between times).
+        energy_mT2_s: ∫|H|² dt in mT²·s.
+        stats: solver statistics and figures of merit (JSON-serialisable).
+        collocation: optional collocation data to sample between grid points:
+            {"tau": (d+1,) local points in [0, 1] starting with 0,
+             "Xc": (N, d+1, n+2) nondimensional states at those points}.
+    """
+
+    method: str
+    params: SwimmerParams
+    t: np.ndarray
+    Z: np.ndarray
+    H: np.ndarray
+    D: np.ndarray
+    status: str
+    success: bool
+    control: str = "piecewise_constant"
+    p_ref: np.ndarray | None = None
+    energy_mT2_s: float = float("nan")
+    stats: dict[str, Any] = field(default_factory=dict)
+    collocation: dict[str, Any] | None = None
+
+    # ---- derived quantities -------------------------------------------------------
+    @property
+    def H_lab(self) -> np.ndarray:
+        """(Hx, Hy) in mT: the body-frame field rotated by θ(t_k)."""
+        th = self.Z[:, 2]
+        c, s = np.cos(th), np.sin(th)
+        return np.column_stack([c * self.H[:, 0] - s * self.H[:, 1], s * self.H[:, 0] + c * self.H[:, 1]])
+
+    @property
+    def max_field_mT(self) -> float:
+        """max_k |H_k| in mT (over rows that are applied)."""
+        rows = self.H[:-1] if self.control == "piecewise_constant" and len(self.H) > 1 else self.H
+        return float(np.nanmax(np.linalg.norm(rows, axis=1))) if len(rows) else float("nan")
+
+    @property
+    def tracking_error_um(self) -> np.ndarray:
+        """|p − p_ref| at each time (μm); NaN when there is no reference."""
+        if self.p_ref is None:
+            return np.full(self.t.shape, np.nan)
+        return np.linalg.norm(self.Z[:, :2] - self.p_ref, axis=1)
+
+    @property
+    def max_tracking_error_um(self) -> float:
+        """max |p − p_ref| (μm)."""
+        e = self.tracking_error_um
+        return float(np.nanmax(e)) if np.any(np.isfinite(e)) else float("nan")
+
+    @property
+    def min_D(self) -> float:
+        """min D along the trajectory (units D₀)."""
+        return float(np.nanmin(self.D)) if len(self.D) else float("nan")
+
+    def summary(self) -> dict[str, Any]:
+        """Figures of merit, JSON-ready (the keys of results/NAME/summary.json)."""
+        out = {
+            "status": self.status,
+            "success": bool(self.success),
+            "energy_mT2_s": self.energy_mT2_s,
+            "max_field_mT": self.max_field_mT,
+            "max_tracking_error_um": self.max_tracking_error_um,
+            "min_D": self.min_D,
+            "t_end_s": float(self.t[-1]) if len(self.t) else float("nan"),
+        }
+        for key in ("iterations", "objective", "wall_time_s", "resim_error_um", "resim_error_ell"):
+            if key in self.stats:
+                out[key] = self.stats[key]
+        return _jsonable(out)
+
+    # ---- sampling -----------------------------------------------------------------
+    def sample(self, t_s: np.ndarray) -> np.ndarray:
+        """States at arbitrary times (s): the collocation polynomial when available,
+        else linear interpolation between grid times."""
+        tq = np.atleast_1d(np.asarray(t_s, dtype=float))
+        if self.collocation is None:
+            return np.column_stack([np.interp(tq, self.t, self.Z[:, i]) for i in range(self.Z.shape[1])])
+        tau = np.asarray(self.collocation["tau"], dtype=float)
+        Xc = np.asarray(self.collocation["Xc"], dtype=float)
+        grid = self.t
+        N = Xc.shape[0]
+        k = np.clip(np.searchsorted(grid, tq, side="right") - 1, 0, N - 1)
+        h = grid[k + 1] - grid[k]
+        s = (tq - grid[k]) / h
+        # Lagrange basis on tau
+        L = np.ones((tq.size, tau.size))
+        for j in range(tau.size):
+            for r in range(tau.size):
+                if r != j:
+                    L[:, j] *= (s - tau[r]) / (tau[j] - tau[r])
+        Xnd = np.einsum("qj,qjn->qn", L, Xc[k])
+        Xnd[:, :2] *= self.params.scales.length_um
+        return Xnd
+
+    # ---- files --------------------------------------------------------------------
+    def columns(self) -> list[str]:
+        """CSV column names."""
+        alphas = [f"alpha{j + 1}" for j in range(self.params.n_joints)]
+        return ["t", "x", "y", "theta", *alphas, "H_par", "H_perp", "Hx", "Hy"]
+
+    def to_csv_text(self) -> str:
+        """The trajectory as CSV text (t s, x y μm, angles rad, fields mT)."""
+        data = np.column_stack([self.t, self.Z, self.H, self.H_lab])
+        lines = [",".join(self.columns())]
+        lines += [",".join(f"{v:.12g}" for v in row) for row in data]
+        return "\n".join(lines) + "\n"
+
+    def to_dict(self) -> dict[str, Any]:
+        """Everything but the CSV columns."""
+        return {
+            "format_version": SOLUTION_FORMAT_VERSION,
+            "method": self.method,
+            "params": self.params.to_dict(),
+            "status": self.status,
+            "success": self.success,
+            "control": self.control,
+            "energy_mT2_s": self.energy_mT2_s,
+            "summary": self.summary(),
+            "stats": self.stats,
+            "D": self.D,
+            "p_ref_um": None if self.p_ref is None else self.p_ref,
+            "collocation": self.collocation,
+        }
+
+    def save(self, stem: str | os.PathLike) -> tuple[FsPath, FsPath]:
+        """Write ``STEM.csv`` and ``STEM.json`` atomically; returns both paths."""
+        stem = FsPath(stem)
+        csv_path, json_path = stem.with_suffix(".csv"), stem.with_suffix(".json")
+        csv_text, json_text = self.to_csv_text(), to_json(self.to_dict())
+        atomic_write_text(csv_path, csv_text)
+        atomic_write_text(json_path, json_text)
+        return csv_path, json_path
+
+    @classmethod
+    def load(cls, stem: str | os.PathLike) -> "Solution":
+        """Read a Solution written by :meth:`save`."""
+        stem = FsPath(stem)
+        meta = json.loads(stem.with_suffix(".json").read_text(encoding="utf-8"))
+        params = SwimmerParams.from_dict(meta["params"])
+        nj = params.n_joints
+        data = np.loadtxt(stem.with_suffix(".csv"), delimiter=",", skiprows=1, ndmin=2)
+        t, Z, H = data[:, 0], data[:, 1 : 4 + nj], data[:, 4 + nj : 6 + nj]
+        p_ref = None if meta.get("p_ref_um") is None else np.asarray(meta["p_ref_um"], dtype=float)
+        D = np.asarray([np.nan if d is None else d for d in meta["D"]], dtype=float)
+        energy = meta.get("energy_mT2_s")
+        return cls(
+            method=meta["method"],
+            params=params,
+            t=t,
+            Z=Z,
+            H=H,
+            D=D,
+            status=meta["status"],
+            success=bool(meta["success"]),
+            control=meta.get("control", "piecewise_constant"),
+            p_ref=p_ref,
+            energy_mT2_s=float("nan") if energy is None else float(energy),
+            stats=meta.get("stats", {}),
+            collocation=meta.get("collocation"),
+        )
+
+    # ---- figures ------------------------------------------------------------------
+    def plot(self, kind: str = "snapshots", **kwargs: Any) -> Any:
+        """A matplotlib figure: "snapshots" (swimmer along the path) or "timeseries"
+        (states, H∥/H⊥ and Hx/Hy against time). Returns the Figure; never shows."""
+        from ocp import plots
+
+        if kind == "snapshots":
+            return plots.snapshots(self, **kwargs)
+        if kind == "timeseries":
+            return plots.timeseries(self, **kwargs)
+        raise ValueError(f"unknown plot kind {kind!r}; use 'snapshots' or 'timeseries'")
+
+
+def D_along(model: Any, Z_phys: np.ndarray) -> np.ndarray:
+    """D(α) (units D₀) at each row of a physical state array, via the model's Function."""
+    alpha = np.asarray(Z_phys, dtype=float)[:, 3:]
+    f = model.D.map(alpha.shape[0])
+    return np.array(f(alpha.T)).ravel()
