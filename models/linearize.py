@@ -9,10 +9,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import casadi as ca
 import numpy as np
 
-from models.swimmer import SwimmerModel
+from models.params import SwimmerParams
+from models.swimmer import SwimmerModel, build_model
+from models.units import MT_PER_T, UM_PER_M
 
 KALMAN_RANK_RTOL: float = 1e-9
 """Singular values of the scaled Π₂K below this fraction of the largest count as zero.
@@ -76,3 +80,37 @@ def linearise(model: SwimmerModel) -> Linearisation:
     K = kalman_matrix(A, B)
     rank, s = pi2_rank(K)
     return Linearisation(A, B, K, s, rank)
+
+
+def kalman_minor_SI(params: SwimmerParams) -> float:
+    """det of the first two entries of the first columns of B and AB (SI units).
+
+    The 2×2 minor chosen in the proof of the paper's Theorem 3, from this model's
+    linearisation. Units (m·s⁻¹·T⁻¹)·(m·s⁻²·T⁻¹).
+    """
+    lin = linearise(build_model(params))
+    b, ab = lin.B[:, 0], (lin.A @ lin.B)[:, 0]
+    det_nd = b[0] * ab[1] - b[1] * ab[0]
+    sc = params.scales
+    ell, tau, H0 = params.length_um / UM_PER_M, sc.time_s, sc.field_mT / MT_PER_T
+    # B entries scale as (ℓ/τ)/H₀, AB entries as (ℓ/τ²)/H₀.
+    return det_nd * (ell / tau / H0) * (ell / tau**2 / H0)
+
+
+def paper_kalman_minor_SI(params: SwimmerParams) -> float:
+    """The paper's closed form of that minor, equation (determinant_sub), in SI units.
+
+    Typed from the paper, with its L read as the segment length ℓ; it assumes one
+    stiffness κ for both joints and rest angles (0, α0). For the paper's literal
+    model; this (physical) model gives exactly its negative, see the README.
+    """
+    a0 = params.rest_angles_rad[1]
+    eta, xi = params.eta_N_s_per_m2, params.xi_N_s_per_m2
+    L = params.length_um / UM_PER_M
+    M3 = params.magnetization_A_um2[2] / UM_PER_M**2
+    kappa = params.stiffness_N_um[0] / UM_PER_M
+    Xi = eta**2 + 19 * eta * xi + 7 * xi**2 - (eta**2 - 8 * eta * xi + 7 * xi**2) * math.cos(2 * a0)
+    bracket = -9 * eta * xi * (19 * eta + 54 * xi) * math.cos(a0) - 2 * Xi * (eta + 2 * xi)
+    num = 108 * M3**2 * kappa * bracket * math.sin(a0) ** 3
+    den = L**7 * eta**2 * (eta**2 + 34 * eta * xi + 28 * xi**2 - (eta**2 - 11 * eta * xi + 28 * xi**2) * math.cos(2 * a0)) ** 2
+    return num / den

@@ -78,23 +78,38 @@ def _field_samples(H: np.ndarray, n_times: int, kind: FieldKind) -> np.ndarray:
     return arr
 
 
-def _integrator(
-    model: SwimmerModel, grid: np.ndarray, frame: Frame, field_fn: Callable | None, rtol: float, atol: float
-) -> ca.Function:
-    """CVODES on ``grid`` (nondimensional); H = u[0:2] + t·u[2:4] unless ``field_fn``."""
+def ode_function(model: SwimmerModel, frame: Frame = "body", field_fn: Callable | None = None) -> ca.Function:
+    """The simulator's right-hand side (t, Z, u) → Ż, nondimensional.
+
+    Without ``field_fn`` the field is H = u[0:2] + t·u[2:4] (piecewise constant or
+    linear samples through u); with it, H = field_fn(t) and u is unused.
+    """
     Z = ca.SX.sym("Z", model.nx)
     t = ca.SX.sym("t")
     u = ca.SX.sym("u", 4)
-    if field_fn is None:
-        H = u[0:2] + t * u[2:4]
-    else:
-        H = field_fn(t)
+    H = u[0:2] + t * u[2:4] if field_fn is None else field_fn(t)
     dyn = model.dynamics if frame == "body" else model.dynamics_lab
-    dae = {"x": Z, "t": t, "ode": dyn(Z, H)}
-    if field_fn is None:
-        dae["u"] = u
+    return ca.Function("ode", [t, Z, u], [dyn(Z, H)], ["t", "Z", "u"], ["Zdot"])
+
+
+def _interval_integrator(
+    model: SwimmerModel, frame: Frame, field_fn: Callable | None, rtol: float, atol: float
+) -> ca.Function:
+    """CVODES over one output interval, rescaled to s ∈ [0, 1].
+
+    Parameters p = (t_k, h_k, u): the interval's start, its length and the field
+    samples of :func:`ode_function`. One call per interval, chained with ``mapaccum``,
+    restarts the integrator at every field discontinuity (a single multi-output
+    CVODES call across piecewise-constant inputs fails at tight tolerances).
+    """
+    Z = ca.SX.sym("Z", model.nx)
+    s = ca.SX.sym("s")
+    p = ca.SX.sym("p", 6)
+    ode = ode_function(model, frame, field_fn)
+    t = p[0] + s * p[1]
+    dae = {"x": Z, "t": s, "p": p, "ode": p[1] * ode(t, Z, p[2:6])}
     opts = {"abstol": atol, "reltol": rtol, "max_num_steps": MAX_NUM_STEPS}
-    return ca.integrator("sim", "cvodes", dae, float(grid[0]), [float(g) for g in grid[1:]], opts)
+    return ca.integrator("sim", "cvodes", dae, 0.0, 1.0, opts)
 
 
 def simulate_nd(
@@ -124,33 +139,34 @@ def simulate_nd(
         raise ValueError(f"Z0 must have {model.nx} entries, got {z0.shape[0]}")
     if not np.all(np.isfinite(z0)):
         raise ValueError(f"Z0 must be finite, got {z0}")
+    K = grid.size - 1
+    h = np.diff(grid)
     if callable(field):
         field_fn = _checked_field_fn(field)
-        U = None
+        U = np.zeros((K, 4))
     else:
         field_fn = None
         H = _field_samples(field, grid.size, kind)
         if kind == "pwc":
             U = np.hstack([H, np.zeros_like(H)])
         else:
-            slope = np.diff(H, axis=0) / np.diff(grid)[:, None]
+            slope = np.diff(H, axis=0) / h[:, None]
             U = np.hstack([H[:-1] - grid[:-1, None] * slope, slope])
-    F = _integrator(model, grid, frame, field_fn, rtol, atol)
+    P = np.column_stack([grid[:-1], h, U])
+    F = _interval_integrator(model, frame, field_fn, rtol, atol)
     out = np.full((grid.size, model.nx), np.nan)
     out[0] = z0
     try:
-        args = {"x0": z0} if U is None else {"x0": z0, "u": U.T}
-        out[1:] = np.array(F(**args)["xf"]).T
+        out[1:] = np.array(F.mapaccum(K)(x0=z0, p=P.T)["xf"]).T
         return SimulationResult(grid, out, True, "completed")
     except RuntimeError as err:
-        message = str(err).strip().splitlines()[-1] if str(err).strip() else "integrator failed"
+        text = str(err).strip()
+        message = text.splitlines()[-1] if text else "integrator failed"
     # Failure: step through the grid to keep what was computed.
     z = z0
-    for k in range(grid.size - 1):
-        Fk = _integrator(model, grid[k : k + 2], frame, field_fn, rtol, atol)
+    for k in range(K):
         try:
-            args = {"x0": z} if U is None else {"x0": z, "u": U[k]}
-            z = np.array(Fk(**args)["xf"]).ravel()
+            z = np.array(F(x0=z, p=P[k])["xf"]).ravel()
         except RuntimeError:
             return SimulationResult(grid, out, False, "integrator_failed", message, float(grid[k]))
         out[k + 1] = z
@@ -228,4 +244,4 @@ def elastic_energy_nd(params: SwimmerParams, alpha: np.ndarray) -> np.ndarray:
     return 0.5 * np.sum(k * (a - rest) ** 2, axis=1)
 
 
-__all__ = ["SimulationResult", "simulate", "simulate_nd", "elastic_energy_nd"]
+__all__ = ["SimulationResult", "ode_function", "simulate", "simulate_nd", "elastic_energy_nd"]
