@@ -1,0 +1,269 @@
+"""Figures from Solutions, in the style of the paper's figures.
+
+Every function returns the matplotlib Figure (and never calls ``show``). Lengths are
+in μm, times in s, fields in mT, D in units of D₀ (see :mod:`models.units`).
+
+* :func:`snapshots`: the swimmer (black) at several times along its path; the
+  reference already done is solid, the part to come dotted (paper, Figs. 4, 5, 7, 9).
+* :func:`timeseries`: θ, α₁, α₂; H∥, H⊥; Hx, Hy against time (paper, Figs. 6, 8, 10).
+* :func:`D_map`: D(α₁, α₂) over (−π, π)² with its zero at the origin (paper, Fig. 3).
+* :func:`animate`: a GIF of the swimmer moving along the path.
+* :func:`joint_positions`: the joints of the swimmer for states Z (shared helper).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any, Sequence
+
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib.figure import Figure
+
+from models.params import SwimmerParams
+from models.swimmer import build_model
+from ocp.paths import Path, SpeedProfile, Wavy, path_from_dict
+
+PATH_COLOUR: str = "tab:blue"
+"""Reference path (the paper draws it in blue)."""
+SWIMMER_COLOUR: str = "black"
+"""Swimmer segments."""
+GLOBAL_DIRECTION_COLOUR: str = "tab:red"
+"""The global direction of a wavy path (the paper's red line)."""
+DENSE_PATH_POINTS: int = 600
+"""Samples used to draw a reference path."""
+D_MAP_POINTS: int = 201
+"""Grid points per axis of :func:`D_map`."""
+D_MAP_FLOOR: float = 1e-3
+"""Smallest D (units D₀) resolved by the colours of :func:`D_map` (the default D_min)."""
+PATH_ZORDER: int = 5
+"""Draw the reference above the swimmer so that short paths stay visible."""
+
+
+def joint_positions(params: SwimmerParams, Z: np.ndarray) -> np.ndarray:
+    """Joint positions in μm of states Z (physical: x, y μm; angles rad).
+
+    Args:
+        params: the swimmer (segment length ℓ, number of links).
+        Z: one state (n+2,) or several (K, n+2).
+
+    Returns:
+        (n+1, 2) for one state or (K, n+1, 2): the free end of S1 (x, y) first, then
+        each joint, then the free end of the last segment.
+    """
+    z = np.asarray(Z, dtype=float)
+    single = z.ndim == 1
+    z = np.atleast_2d(z)
+    if z.shape[1] != params.n_states:
+        raise ValueError(f"Z must have {params.n_states} columns, got {z.shape[1]}")
+    angles = z[:, 2:3] + np.concatenate([np.zeros((z.shape[0], 1)), np.cumsum(z[:, 3:], axis=1)], axis=1)
+    steps = params.length_um * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+    pts = np.concatenate([z[:, None, 0:2], z[:, None, 0:2] + np.cumsum(steps, axis=1)], axis=1)
+    return pts[0] if single else pts
+
+
+def _solution_path(sol: Any) -> Path | None:
+    desc = getattr(sol, "stats", {}).get("path") if hasattr(sol, "stats") else None
+    if not desc:
+        return None
+    try:
+        return path_from_dict(desc)
+    except ValueError:
+        return None
+
+
+def _horizon_s(sol: Any) -> float:
+    T = sol.stats.get("T_s") if hasattr(sol, "stats") else None
+    return float(T) if T else float(sol.t[-1])
+
+
+def _draw_swimmer(ax: Any, params: SwimmerParams, z: np.ndarray, alpha: float = 1.0, lw: float = 2.0) -> None:
+    pts = joint_positions(params, z)
+    ax.plot(pts[:, 0], pts[:, 1], "-", color=SWIMMER_COLOUR, lw=lw, alpha=alpha, solid_capstyle="round")
+    ax.plot(pts[1:-1, 0], pts[1:-1, 1], "o", color=SWIMMER_COLOUR, ms=2.5, alpha=alpha)
+    ax.plot(pts[0, 0], pts[0, 1], "o", color=PATH_COLOUR, mec=SWIMMER_COLOUR, ms=4, alpha=alpha)
+
+
+def _draw_reference(ax: Any, sol: Any, t_now: float, path: Path | None) -> None:
+    T = _horizon_s(sol)
+    if path is not None:
+        t_done = np.linspace(0.0, t_now, DENSE_PATH_POINTS)
+        p_done = path.sample(t_done)
+        ax.plot(p_done[:, 0], p_done[:, 1], "-", color=PATH_COLOUR, lw=2.0, label="path done", zorder=PATH_ZORDER)
+        if T > t_now:
+            t_rest = np.linspace(t_now, T, DENSE_PATH_POINTS)
+            p_rest = path.sample(t_rest)
+            ax.plot(p_rest[:, 0], p_rest[:, 1], ":", color=PATH_COLOUR, lw=2.0, label="path to come", zorder=PATH_ZORDER)
+        if isinstance(path, Wavy) or (isinstance(path, SpeedProfile) and isinstance(path.path, Wavy)):
+            wavy = path if isinstance(path, Wavy) else path.path
+            s_end = path.clock(T) if isinstance(path, SpeedProfile) else T
+            g = wavy.global_line(float(np.asarray(s_end, dtype=float)))
+            ax.plot(g[:, 0], g[:, 1], "-", color=GLOBAL_DIRECTION_COLOUR, lw=1.0, label="global direction", zorder=PATH_ZORDER - 1)
+    elif sol.p_ref is not None:
+        mask = sol.t <= t_now
+        ax.plot(sol.p_ref[mask, 0], sol.p_ref[mask, 1], "-", color=PATH_COLOUR, lw=1.5, label="path done")
+        ax.plot(sol.p_ref[~mask, 0], sol.p_ref[~mask, 1], ":", color=PATH_COLOUR, lw=1.5, label="path to come")
+
+
+def snapshots(
+    sol: Any,
+    ax: Any = None,
+    n_snapshots: int = 8,
+    t_now_s: float | None = None,
+    title: str | None = None,
+    show_trajectory: bool = True,
+) -> Figure:
+    """The swimmer at ``n_snapshots`` evenly spaced times up to ``t_now_s``.
+
+    The reference up to ``t_now_s`` (default: the solution's last time) is solid,
+    the rest of the horizon dotted; the tracked point's trajectory is thin black.
+    """
+    if isinstance(n_snapshots, bool) or not isinstance(n_snapshots, (int, np.integer)) or n_snapshots < 1:
+        raise ValueError(f"n_snapshots must be a positive integer, got {n_snapshots!r}")
+    fig = plt.figure(figsize=(6.0, 5.0)) if ax is None else ax.figure
+    if ax is None:
+        ax = fig.add_subplot(1, 1, 1)
+    t_now = float(sol.t[-1]) if t_now_s is None else float(t_now_s)
+    path = _solution_path(sol)
+    _draw_reference(ax, sol, t_now, path)
+    shown = sol.t <= t_now + 1e-15 * max(1.0, abs(t_now))
+    if show_trajectory:
+        ax.plot(sol.Z[shown, 0], sol.Z[shown, 1], "-", color=SWIMMER_COLOUR, lw=0.5, alpha=0.5)
+    t_snap = np.linspace(float(sol.t[0]), t_now, int(n_snapshots)) if n_snapshots > 1 else np.array([t_now])
+    Zs = sol.sample(t_snap)
+    for k, z in enumerate(Zs):
+        _draw_swimmer(ax, sol.params, z, alpha=0.35 + 0.65 * (k + 1) / len(Zs))
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (μm)")
+    ax.set_ylabel("y (μm)")
+    ax.grid(True, lw=0.3, alpha=0.5)
+    if title is None:
+        title = f"{sol.method}: {sol.status}, t = {t_now:.3g} s"
+    ax.set_title(title, fontsize=10)
+    ax.legend(loc="best", fontsize=8)
+    return fig
+
+
+def timeseries(sol: Any, axes: Sequence[Any] | None = None, title: str | None = None) -> Figure:
+    """θ, α_i (rad); H∥, H⊥ (mT); Hx, Hy (mT) against time (s), three panels."""
+    if axes is None:
+        fig, axes = plt.subplots(3, 1, figsize=(6.5, 7.0), sharex=True)
+    else:
+        fig = axes[0].figure
+    t = sol.t
+    ax0, ax1, ax2 = axes
+    ax0.plot(t, sol.Z[:, 2], label="θ")
+    for j in range(sol.params.n_joints):
+        ax0.plot(t, sol.Z[:, 3 + j], label=f"α{j + 1}")
+    ax0.set_ylabel("angle (rad)")
+    draw = "steps-post" if sol.control == "piecewise_constant" else "default"
+    ax1.plot(t, sol.H[:, 0], drawstyle=draw, label="H∥")
+    ax1.plot(t, sol.H[:, 1], drawstyle=draw, label="H⊥")
+    ax1.set_ylabel("body field (mT)")
+    H_lab = sol.H_lab
+    ax2.plot(t, H_lab[:, 0], drawstyle=draw, label="Hx")
+    ax2.plot(t, H_lab[:, 1], drawstyle=draw, label="Hy")
+    ax2.set_ylabel("lab field (mT)")
+    ax2.set_xlabel("t (s)")
+    for ax in axes:
+        ax.grid(True, lw=0.3, alpha=0.5)
+        ax.legend(loc="best", fontsize=8)
+        ax.axhline(0.0, color="0.6", lw=0.5)
+    if title is None:
+        title = f"{sol.method}: {sol.status}"
+    axes[0].set_title(title, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def D_map(
+    params: SwimmerParams,
+    ax: Any = None,
+    n: int = D_MAP_POINTS,
+    solutions: Sequence[Any] = (),
+    log_scale: bool = True,
+) -> Figure:
+    """D(α₁, α₂) (units D₀) over (−π, π)², its zero at the origin marked.
+
+    ``solutions`` (optional) are drawn as curves (α₁(t), α₂(t)) on the map.
+    """
+    if params.n_joints != 2:
+        raise ValueError(f"D_map needs a 3-link swimmer (2 joints), got {params.n_joints} joints")
+    model = build_model(params)
+    a = np.linspace(-math.pi, math.pi, int(n))
+    A1, A2 = np.meshgrid(a, a, indexing="xy")
+    vals = np.array(model.D.map(A1.size)(np.vstack([A1.ravel(), A2.ravel()]))).reshape(A1.shape)
+    fig = plt.figure(figsize=(6.0, 5.0)) if ax is None else ax.figure
+    if ax is None:
+        ax = fig.add_subplot(1, 1, 1)
+    if log_scale:
+        mesh = ax.pcolormesh(A1, A2, np.log10(np.fmax(vals, D_MAP_FLOOR)), shading="auto", cmap="viridis")
+        fig.colorbar(mesh, ax=ax, label=f"log₁₀ D (units D₀), clipped at {D_MAP_FLOOR:g}")
+    else:
+        mesh = ax.pcolormesh(A1, A2, vals, shading="auto", cmap="viridis")
+        fig.colorbar(mesh, ax=ax, label="D (units D₀)")
+    levels = np.array([1e-2, 1e-1, 1.0, 10.0])
+    cs = ax.contour(A1, A2, vals, levels=levels[(levels > np.nanmin(vals)) & (levels < np.nanmax(vals))], colors="white", linewidths=0.6)
+    ax.clabel(cs, fmt="%g", fontsize=7)
+    ax.plot([0.0], [0.0], "x", color="red", ms=9, mew=2, label="D = 0 (straight shape)")
+    rest = params.rest_angles_rad
+    ax.plot([rest[0]], [rest[1]], "o", color="white", mec="black", ms=6, label=f"rest shape (0, {rest[1]:.3g})")
+    for k, sol in enumerate(solutions):
+        ax.plot(sol.Z[:, 3], sol.Z[:, 4], "-", lw=1.2, label=getattr(sol, "status", f"solution {k}"))
+    ax.set_xlim(-math.pi, math.pi)
+    ax.set_ylim(-math.pi, math.pi)
+    ax.set_aspect("equal")
+    ax.set_xlabel("α₁ (rad)")
+    ax.set_ylabel("α₂ (rad)")
+    ax.set_title("D(α₁, α₂) on (−π, π)²", fontsize=10)
+    ax.legend(loc="lower left", fontsize=7, framealpha=0.85)
+    return fig
+
+
+def animate(
+    sol: Any,
+    path_gif: str | os.PathLike,
+    n_frames: int = 60,
+    fps: int = 15,
+    dpi: int = 80,
+) -> Figure:
+    """Write a GIF of the swimmer moving along its path (matplotlib's PillowWriter).
+
+    Each frame shows the reference done (solid) and to come (dotted) and the swimmer
+    at that time. Returns the Figure used for the frames.
+    """
+    for name, value in (("n_frames", n_frames), ("fps", fps), ("dpi", dpi)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    fig, ax = plt.subplots(figsize=(5.0, 4.0))
+    path = _solution_path(sol)
+    # fixed limits: everything that will be drawn
+    pts = joint_positions(sol.params, sol.Z).reshape(-1, 2)
+    if path is not None:
+        pts = np.vstack([pts, path.sample(np.linspace(0.0, _horizon_s(sol), DENSE_PATH_POINTS))])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    pad = 0.05 * float(np.max(hi - lo)) + 1e-9
+    times = np.linspace(float(sol.t[0]), float(sol.t[-1]), int(n_frames))
+    Zs = sol.sample(times)
+
+    def frame(k: int) -> list:
+        ax.clear()
+        _draw_reference(ax, sol, float(times[k]), path)
+        _draw_swimmer(ax, sol.params, Zs[k])
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (μm)")
+        ax.set_ylabel("y (μm)")
+        ax.set_title(f"t = {times[k]:.3e} s", fontsize=9)
+        return []
+
+    anim = FuncAnimation(fig, frame, frames=int(n_frames), blit=False)
+    anim.save(os.fspath(path_gif), writer=PillowWriter(fps=int(fps)), dpi=int(dpi))
+    return fig
+
+
+__all__ = ["joint_positions", "snapshots", "timeseries", "D_map", "animate"]
