@@ -170,7 +170,8 @@ def simulate_nd(
         except RuntimeError:
             return SimulationResult(grid, out, False, "integrator_failed", message, float(grid[k]))
         out[k + 1] = z
-    return SimulationResult(grid, out, False, "integrator_failed", message, float(grid[-1]))
+    # Every interval went through when restarted one by one: a complete trajectory.
+    return SimulationResult(grid, out, True, "completed", f"completed interval by interval after: {message}")
 
 
 def _checked_field_fn(field: Callable) -> Callable:
