@@ -3,6 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+DEFAULT_SCENARIO := rescue_line
 
 .PHONY: demo test results regression-update bench clean
 
@@ -13,10 +14,22 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	MPLBACKEND=Agg $(PY) -m models
+	MPLBACKEND=Agg $(PY) -m scenarios solve $(DEFAULT_SCENARIO) --out results
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m pytest -q
 
 clean:
 	rm -rf $(VENV) .pytest_cache build *.egg-info
+
+results: $(STAMP)
+	MPLBACKEND=Agg $(PY) -m scenarios solve all --out results --quiet
+	MPLBACKEND=Agg $(PY) -m scenarios compare $(DEFAULT_SCENARIO) --out results --quiet
+	MPLBACKEND=Agg $(PY) -m scenarios controllability --out results --quiet
+	$(PY) -m scenarios readme --out results
+
+regression-update: $(STAMP)
+	$(PY) -m scenarios regression --update
+
+bench: $(STAMP)
+	MPLBACKEND=Agg $(PY) -m benchmarks

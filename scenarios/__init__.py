@@ -1,0 +1,1 @@
+"""What we run: named scenarios (data files), the runner and the command line."""

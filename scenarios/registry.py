@@ -1,0 +1,271 @@
+"""Named scenarios, as data: one small TOML file each in ``scenarios/data/``.
+
+A scenario file holds the swimmer (the Table values unless overridden), the reference path
+(any :mod:`ocp.paths` type, by its fields), the horizon, the explicit method's stopping
+rules and the optimal-control settings (problem and grid). Example::
+
+    description = "A small circle back to its start"
+    T_s = 1.494e-3
+    theta0_rad = 0.0
+
+    [swimmer]                     # SwimmerParams fields; the Table values by default
+    rest_angles_rad = [0.0, 0.7853981634]
+
+    [path]
+    type = "Circle"               # a class of ocp.paths, with its fields
+    radius_um = 2.0
+    period_s = 1.494e-3
+
+    [explicit]                    # ocp.explicit.ExplicitOptions fields
+    D_min = 1e-3
+
+    [ocp]                         # ocp.problem.Problem fields (mode, eps_um, …) and
+    mode = "tube"                 # grid fields (N, degree, scheme, elements, grading),
+    eps_um = 0.5                  # plus init and max_iter
+    N = 100
+
+    [compare]
+    eps_um = [0.1, 0.2, 0.5, 1.0] # the Pareto sweep of `python -m scenarios compare`
+
+    [regression]                  # optional: a smaller grid for the regression test
+    N = 40
+
+Every error names the file and the bad key or value.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from importlib import resources
+from pathlib import Path as FsPath
+from typing import Any
+
+from models.params import SwimmerParams
+from ocp.collocation import Grid
+from ocp.explicit import ExplicitOptions
+from ocp.paths import Path, path_from_dict
+from ocp.problem import Problem
+from ocp.solver import INIT_KINDS, IpoptOptions
+
+PROBLEM_KEYS: frozenset[str] = frozenset(
+    {"mode", "eps_um", "weight", "target_um", "delta", "alpha_margin_rad", "hmax_mT", "rest_at_end"}
+)
+GRID_KEYS: frozenset[str] = frozenset({f.name for f in fields(Grid)})
+RUN_KEYS: frozenset[str] = frozenset({"init", "max_iter"})
+TOP_KEYS: frozenset[str] = frozenset(
+    {"description", "T_s", "theta0_rad", "swimmer", "path", "explicit", "ocp", "compare", "regression"}
+)
+
+
+class ScenarioError(ValueError):
+    """A scenario file or name that cannot be used; the message says which and why."""
+
+
+@dataclass(frozen=True)
+class OcpSettings:
+    """The optimal-control part of a scenario (physical units, as in :class:`Problem`)."""
+
+    problem: dict[str, Any] = field(default_factory=dict)
+    grid: Grid = Grid()
+    init: str = "explicit"
+    max_iter: int = IpoptOptions().max_iter
+
+    def with_overrides(self, **kw: Any) -> "OcpSettings":
+        """A copy with command-line style overrides (None means: keep)."""
+        problem = dict(self.problem)
+        grid_kw: dict[str, Any] = {}
+        out = self
+        for key, value in kw.items():
+            if value is None:
+                continue
+            if key in PROBLEM_KEYS:
+                problem[key] = value
+            elif key in GRID_KEYS:
+                grid_kw[key] = value
+            elif key in RUN_KEYS:
+                out = replace(out, **{key: value})
+            else:
+                raise ScenarioError(f"unknown optimal-control setting {key!r}")
+        if grid_kw:
+            out = replace(out, grid=replace(out.grid, **grid_kw))
+        if out.init not in INIT_KINDS:
+            raise ScenarioError(f"init must be one of {INIT_KINDS}, got {out.init!r}")
+        return replace(out, problem=problem)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One named scenario."""
+
+    name: str
+    description: str
+    params: SwimmerParams
+    path: Path
+    T_s: float
+    theta0_rad: float
+    explicit: ExplicitOptions
+    ocp: OcpSettings
+    compare_eps_um: tuple[float, ...] = ()
+    regression: OcpSettings | None = None
+    source: str = ""
+
+    def problem(self, settings: OcpSettings | None = None) -> Problem:
+        """The :class:`Problem` of these (or the given) optimal-control settings."""
+        s = self.ocp if settings is None else settings
+        kw = dict(s.problem)
+        if "target_um" in kw and kw["target_um"] is not None:
+            kw["target_um"] = tuple(kw["target_um"])
+        path = None if kw.get("mode") == "point" else self.path
+        return Problem(params=self.params, path=path, T_s=self.T_s, theta0_rad=self.theta0_rad, **kw)
+
+    def ipopt(self, settings: OcpSettings | None = None) -> IpoptOptions:
+        """Ipopt options of these (or the given) settings."""
+        s = self.ocp if settings is None else settings
+        return replace(IpoptOptions(), max_iter=s.max_iter)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description (for summary.json)."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "T_s": self.T_s,
+            "T_tau": self.T_s / self.params.scales.time_s,
+            "theta0_rad": self.theta0_rad,
+            "path": self.path.to_dict(),
+            "explicit": {f.name: getattr(self.explicit, f.name) for f in fields(ExplicitOptions)},
+            "ocp": {
+                **self.ocp.problem,
+                **{f.name: getattr(self.ocp.grid, f.name) for f in fields(Grid)},
+                "init": self.ocp.init,
+                "max_iter": self.ocp.max_iter,
+            },
+        }
+
+
+def _table(src: str, data: dict[str, Any], key: str) -> dict[str, Any]:
+    value = data.get(key, {})
+    if not isinstance(value, dict):
+        raise ScenarioError(f"{src}: [{key}] must be a table, got {value!r}")
+    return value
+
+
+def _number(src: str, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f"{src}: {key} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ScenarioError(f"{src}: {key} must be finite, got {value!r}")
+    return float(value)
+
+
+def _ocp_settings(src: str, table: dict[str, Any], base: OcpSettings | None = None) -> OcpSettings:
+    unknown = set(table) - PROBLEM_KEYS - GRID_KEYS - RUN_KEYS
+    if unknown:
+        raise ScenarioError(
+            f"{src}: unknown key(s) {sorted(unknown)} in [ocp]; allowed: "
+            f"{sorted(PROBLEM_KEYS | GRID_KEYS | RUN_KEYS)}"
+        )
+    start = OcpSettings() if base is None else base
+    try:
+        return start.with_overrides(**table)
+    except (TypeError, ValueError) as err:
+        raise ScenarioError(f"{src}: [ocp] {err}") from None
+
+
+def scenario_from_dict(name: str, data: dict[str, Any], src: str = "<dict>") -> Scenario:
+    """Build and validate a scenario from the content of its TOML file."""
+    unknown = set(data) - TOP_KEYS
+    if unknown:
+        raise ScenarioError(f"{src}: unknown key(s) {sorted(unknown)}; allowed: {sorted(TOP_KEYS)}")
+    for key in ("T_s", "path"):
+        if key not in data:
+            raise ScenarioError(f"{src}: missing required key {key!r}")
+    try:
+        params = SwimmerParams.from_dict(_table(src, data, "swimmer")) if "swimmer" in data else SwimmerParams.paper()
+    except ValueError as err:
+        raise ScenarioError(f"{src}: [swimmer] {err}") from None
+    try:
+        path = path_from_dict(_table(src, data, "path"))
+    except (TypeError, ValueError) as err:
+        raise ScenarioError(f"{src}: [path] {err}") from None
+    try:
+        explicit = ExplicitOptions(**_table(src, data, "explicit"))
+    except TypeError as err:
+        raise ScenarioError(f"{src}: [explicit] {err}") from None
+    except ValueError as err:
+        raise ScenarioError(f"{src}: [explicit] {err}") from None
+    ocp = _ocp_settings(src, _table(src, data, "ocp"))
+    regression = _ocp_settings(src, _table(src, data, "regression"), ocp) if "regression" in data else None
+    compare = _table(src, data, "compare")
+    eps = compare.get("eps_um", [])
+    if not isinstance(eps, list):
+        raise ScenarioError(f"{src}: [compare] eps_um must be a list, got {eps!r}")
+    T_s = _number(src, "T_s", data["T_s"])
+    if T_s <= 0:
+        raise ScenarioError(f"{src}: T_s must be positive, got {T_s!r}")
+    sc = Scenario(
+        name=name,
+        description=str(data.get("description", "")),
+        params=params,
+        path=path,
+        T_s=T_s,
+        theta0_rad=_number(src, "theta0_rad", data.get("theta0_rad", 0.0)),
+        explicit=explicit,
+        ocp=ocp,
+        compare_eps_um=tuple(_number(src, f"[compare] eps_um[{i}]", e) for i, e in enumerate(eps)),
+        regression=regression,
+        source=src,
+    )
+    try:
+        sc.problem()  # validates the optimal-control statement now, not at solve time
+        if regression is not None:
+            sc.problem(regression)
+    except ValueError as err:
+        raise ScenarioError(f"{src}: {err}") from None
+    return sc
+
+
+def load_file(path: str | FsPath) -> Scenario:
+    """A scenario from a TOML file (its name is the file's stem)."""
+    p = FsPath(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ScenarioError(f"scenario file {str(p)!r} does not exist") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"{p}: not valid TOML: {err}") from None
+    return scenario_from_dict(p.stem, data, str(p))
+
+
+def registry() -> dict[str, Scenario]:
+    """All built-in scenarios by name (a fresh dict each call)."""
+    out: dict[str, Scenario] = {}
+    for entry in sorted(resources.files("scenarios").joinpath("data").iterdir(), key=lambda e: e.name):
+        if entry.name.endswith(".toml"):
+            name = entry.name[: -len(".toml")]
+            data = tomllib.loads(entry.read_text(encoding="utf-8"))
+            out[name] = scenario_from_dict(name, data, f"scenarios/data/{entry.name}")
+    return out
+
+
+def names() -> list[str]:
+    """Names of the built-in scenarios, without loading them."""
+    return sorted(
+        e.name[: -len(".toml")] for e in resources.files("scenarios").joinpath("data").iterdir() if e.name.endswith(".toml")
+    )
+
+
+def get(name: str) -> Scenario:
+    """The built-in scenario ``name``, or a scenario file's path; unknown names get
+    a ScenarioError suggesting the closest names."""
+    if name.endswith(".toml"):
+        return load_file(name)
+    known = names()
+    if name not in known:
+        close = difflib.get_close_matches(name, known, n=3, cutoff=0.4)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise ScenarioError(f"unknown scenario {name!r}{hint} (known: {', '.join(known)})")
+    entry = resources.files("scenarios").joinpath("data", f"{name}.toml")
+    return scenario_from_dict(name, tomllib.loads(entry.read_text(encoding="utf-8")), f"scenarios/data/{name}.toml")

@@ -1,0 +1,77 @@
+"""The scenario runner end to end on a small grid: files, formats, summary keys.
+
+The contract checked here is issue-level: summary.json's "params" keys in the Table's
+units, the per-method entries, the CSV columns and their units, and whole-folder
+replacement on a re-run.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path as FsPath
+
+import numpy as np
+import pytest
+
+from ocp.solution import Solution
+from scenarios.registry import get
+from scenarios.runner import SUCCESS_STATUSES, solve_scenario
+
+PARAM_KEYS = {"length_um", "eta_N_s_per_m2", "xi_N_s_per_m2", "magnetization_A_um2", "stiffness_N_um", "rest_angles_rad"}
+METHOD_KEYS = {"status", "energy_mT2_s", "max_field_mT", "max_tracking_error_um", "min_D", "iterations", "objective", "wall_time_s"}
+CSV_COLUMNS = "t,x,y,theta,alpha1,alpha2,H_par,H_perp,Hx,Hy"
+
+
+@pytest.fixture(scope="module")
+def line_run(tmp_path_factory: pytest.TempPathFactory):
+    out = tmp_path_factory.mktemp("results")
+    sc = get("line")
+    settings = sc.ocp.with_overrides(N=20)
+    return sc, out, solve_scenario(sc, out, settings, progress=False, gif=False, log=lambda *a: None)
+
+
+def test_files_and_summary(line_run) -> None:
+    sc, out, res = line_run
+    folder = out / sc.name
+    for name in ("summary.json", "explicit.csv", "explicit.json", "ocp.csv", "ocp.json", "snapshots.png",
+                 "timeseries_explicit.png", "timeseries_ocp.png"):
+        assert (folder / name).is_file(), name
+    s = json.loads((folder / "summary.json").read_text())
+    assert set(s["params"]) == PARAM_KEYS
+    assert s["params"]["length_um"] == 10.0 and s["params"]["magnetization_A_um2"] == [1.6, 2.4, 3.2]
+    assert s["control"] == "piecewise_constant"
+    assert set(s["versions"]) >= {"casadi", "ipopt"}
+    for method in ("explicit", "ocp"):
+        assert METHOD_KEYS <= set(s["methods"][method])
+    assert s["methods"]["ocp"]["status"] in SUCCESS_STATUSES
+    assert s["methods"]["explicit"]["status"] == "completed"
+    # the optimal tube solution never needs more energy than exact tracking (independent truth:
+    # exact tracking is feasible for the tube problem)
+    assert s["methods"]["ocp"]["energy_mT2_s"] <= s["methods"]["explicit"]["energy_mT2_s"]
+    # no temporary folders left behind
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+
+
+def test_csv_columns_and_units(line_run) -> None:
+    sc, out, res = line_run
+    for stem in ("explicit", "ocp"):
+        text = (out / sc.name / f"{stem}.csv").read_text()
+        assert text.splitlines()[0] == CSV_COLUMNS
+        sol = Solution.load(out / sc.name / stem)
+        data = np.loadtxt(out / sc.name / f"{stem}.csv", delimiter=",", skiprows=1)
+        assert data[-1, 0] == pytest.approx(sc.T_s, rel=1e-9)  # t in s
+        # x, y in μm: the tracked point stays within a few μm of the 5 μm line
+        assert np.max(np.abs(data[:, 1:3])) < 10.0
+        # Hx, Hy are the body field rotated by θ
+        c, s_ = np.cos(data[:, 3]), np.sin(data[:, 3])
+        np.testing.assert_allclose(data[:, 8], c * data[:, 6] - s_ * data[:, 7], atol=1e-9 * max(1, np.abs(data[:, 6:]).max()))
+        assert sol.status == res.summary["methods"][stem]["status"]
+
+
+def test_rerun_replaces_folder_whole(line_run, tmp_path: FsPath) -> None:
+    sc, out, _ = line_run
+    stale = out / sc.name / "stale.txt"
+    stale.write_text("from an earlier run")
+    solve_scenario(sc, out, sc.ocp.with_overrides(N=10), progress=False, gif=False, log=lambda *a: None)
+    assert not stale.exists()
+    assert (out / sc.name / "summary.json").is_file()
