@@ -142,6 +142,22 @@ def magnetic_elastic_rhs(alpha: ca.SX, H: ca.SX, params: SwimmerParams) -> ca.SX
     return ca.vertcat(*rows)
 
 
+def _D_schur(M: ca.SX, Y1: ca.SX) -> ca.SX:
+    """D = det [[F1x, F2x], [F1y, F2y]] through the Schur complement of M.
+
+    With M = [[A, B], [Bᵀ, C]] (A the 2×2 force block) and Y1 = ∂Y/∂H, whose force rows
+    vanish, the position rows of M⁻¹ Y1 are −P⁻¹ B C⁻¹ Y1' with P = A − B C⁻¹ Bᵀ and Y1'
+    the torque rows, so D = det(B C⁻¹ Y1') / det P (the signs cancel in the 2×2
+    determinant). The same number as the determinant of F1, F2 from M⁻¹ (checked in
+    tests/test_model.py) with about half the operations in its Hessian, which matters
+    for the D ≥ δ constraint of the collocation.
+    """
+    n = M.shape[0]
+    A, B, C = M[0:2, 0:2], M[0:2, 2:n], M[2:n, 2:n]
+    Ci = ca.inv(C)
+    return ca.det(B @ Ci @ Y1[2:n, :]) / ca.det(A - B @ Ci @ B.T)
+
+
 def rotation(theta: ca.SX) -> ca.SX:
     """r_θ: body-frame components to lab-frame components."""
     c, s = ca.cos(theta), ca.sin(theta)
@@ -204,7 +220,7 @@ def build_model(params: SwimmerParams) -> SwimmerModel:
     F0 = ca.simplify(Minv @ Y0)
     F1 = Minv @ Y1[:, 0]
     F2 = Minv @ Y1[:, 1]
-    D_expr = F1[0] * F2[1] - F2[0] * F1[1]
+    D_expr = _D_schur(M_expr, Y1)
 
     M_fun = ca.Function("M", [alpha], [M_expr], ["alpha"], ["M"])
     Y_fun = ca.Function("Y", [alpha, H], [Y_expr], ["alpha", "H"], ["Y"])

@@ -300,24 +300,6 @@ def field_scale_for(problem: Problem) -> float:
     return max(FIELD_SCALE_FLOOR, speed / math.sqrt(max(d_rest, problem.delta, D_SCALE_FLOOR)))
 
 
-def D_schur(model: Any, alpha: ca.SX) -> ca.SX:
-    """D(α) from the model's M and Y Functions through the Schur complement of M.
-
-    With M = [[A, B], [Bᵀ, C]] (A: the 2×2 force block) and Y₁ = ∂Y/∂H, whose force rows
-    vanish, the position rows of M⁻¹Y₁ are −P⁻¹ B C⁻¹ Y₁' (P = A − B C⁻¹ Bᵀ, Y₁' the
-    torque rows), so D = det(B C⁻¹ Y₁') / det P. The same number as ``model.D`` (checked
-    in tests/test_collocation.py) with about half the instructions in its Hessian,
-    because no 5×5 inverse is expanded.
-    """
-    n = model.nx
-    Hs = ca.SX.sym("H_", 2)
-    Mx = model.M(alpha)
-    Y1 = ca.substitute(ca.jacobian(model.Y(alpha, Hs), Hs), Hs, ca.DM.zeros(2))
-    A, B, C = Mx[0:2, 0:2], Mx[0:2, 2:n], Mx[2:n, 2:n]
-    Ci = ca.inv(C)
-    return ca.det(B @ Ci @ Y1[2:n, :]) / ca.det(A - B @ Ci @ B.T)
-
-
 def _assembly(nrow: int, ncol: int, rows: np.ndarray, cols: np.ndarray) -> tuple[ca.Sparsity, ca.DM]:
     """Global sparsity of the triplets (rows, cols) and the 0/1 matrix summing each
     triplet's value into its nonzero (duplicates add up)."""
@@ -392,7 +374,7 @@ def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False) -> T
     parts_e.append(Xe - x_end)
     n_dyn = nx * (d + 1)
     D_args = [Xc_e[j][3:] for j in range(d)] + ([Xe[3:]] if legendre else [])
-    parts_e += [D_schur(model, a) for a in D_args]
+    parts_e += [model.D(a) for a in D_args]
     nD = len(D_args)
     if tube:
         parts_e += [ca.sumsqr(Xc_e[j][0:2] - q[1 + 2 * j : 3 + 2 * j]) for j in range(d)]

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from models.params import SwimmerParams
-from ocp.collocation import Grid, D_schur, transcribe
+from ocp.collocation import Grid, transcribe
 from ocp.paths import Line, SpeedProfile
 from ocp.problem import Problem
 from ocp.solver import IpoptOptions, solve
@@ -61,19 +61,6 @@ def test_layout_unpacks_numpy_and_casadi_alike(paper_params: SwimmerParams) -> N
     for a, b in zip(lay.unpack(w), lay.unpack(ca.DM(w))):
         np.testing.assert_array_equal(a, np.asarray(b))
     np.testing.assert_array_equal(lay.pack(*lay.unpack(w)), w)
-
-
-def test_D_schur_equals_model_D(paper_model) -> None:
-    # Independent truth: model.D, computed with the symbolic 5x5 inverse of M.
-    rng = np.random.default_rng(0)
-    a = rng.uniform(-3.0, 3.0, size=(2, 200))
-    sym = ca.SX.sym("a", 2)
-    f = ca.Function("Ds", [sym], [D_schur(paper_model, sym)])
-    got = np.array(f.map(200)(a)).ravel()
-    ref = np.array(paper_model.D.map(200)(a)).ravel()
-    # both are O(1) rational functions evaluated in double precision: agreement to
-    # round-off (1e-10 relative, with an absolute floor where D is near 0)
-    np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-12)
 
 
 # ---- issue test 5: the collocation defect through a second code path ---------------
