@@ -14,6 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
+	$(PY) -m models
 	MPLBACKEND=Agg $(PY) -m scenarios solve $(DEFAULT_SCENARIO) --out results
 
 test: $(STAMP)
