@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -116,7 +117,10 @@ class SwimmerParams:
     @classmethod
     def paper(cls, alpha0: float = DEFAULT_ALPHA0_RAD) -> "SwimmerParams":
         """The paper's Table values with rest angles (0, α0) (α0 in rad)."""
-        return cls(rest_angles_rad=(0.0, _check_finite("alpha0", alpha0)))
+        a0 = _check_finite("alpha0", alpha0)
+        if not -math.pi < a0 < math.pi:
+            raise ValueError(f"alpha0 must lie in (-pi, pi), got {alpha0!r}")
+        return cls(rest_angles_rad=(0.0, a0))
 
     @property
     def n_links(self) -> int:
@@ -175,6 +179,8 @@ class SwimmerParams:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "SwimmerParams":
         """Inverse of :meth:`to_dict`; unknown keys are a ValueError naming them."""
+        if not isinstance(data, Mapping):
+            raise ValueError(f"swimmer parameters must be a mapping of field to value, got {data!r}")
         allowed = {
             "length_um",
             "eta_N_s_per_m2",

@@ -214,6 +214,7 @@ def track(
     T = _real("T_s", T_s)
     if not (math.isfinite(T) and T > 0):
         raise ValueError(f"T_s must be positive and finite, got {T_s!r}")
+    path.check_finite(T)
     sc = model.params.scales
     z0 = _initial_state(model, path, theta0_rad, Z0)
     pf = path.functions(sc)

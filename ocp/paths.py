@@ -29,6 +29,8 @@ from models.units import Scales
 
 SPEED_PROFILE_KINDS: tuple[str, ...] = ("uniform", "smoothstep", "ramp")
 """Time maps offered by :class:`SpeedProfile`."""
+FINITE_CHECK_POINTS: int = 257
+"""Times on [0, T] at which :meth:`Path.check_finite` evaluates position and velocity."""
 
 
 def _finite(name: str, value: Any) -> float:
@@ -106,19 +108,44 @@ class Path(ABC):
                 out[f.name] = value
         return out
 
+    def _symbolic_position(self, t: ca.SX) -> ca.SX:
+        """``position(t)`` of a CasADi symbol, or a ValueError saying what is wrong with it."""
+        name = type(self).__name__
+        try:
+            p = self.position(t)
+        except Exception as err:  # user code: report it at the boundary, in one line
+            raise ValueError(
+                f"{name}.position(t) failed on a CasADi symbol t (write it with CasADi operations): "
+                f"{type(err).__name__}: {err}"
+            ) from None
+        if not isinstance(p, (ca.SX, ca.DM)):
+            raise ValueError(f"{name}.position must return a CasADi 2-vector (ca.vertcat(x, y)), got {type(p).__name__}")
+        if p.shape != (2, 1):
+            raise ValueError(f"{name}.position must return 2 components, got {p.shape}")
+        return ca.SX(p)
+
     def _position_function(self) -> ca.Function:
         ts = ca.SX.sym("t")
-        p = self.position(ts)
-        if p.shape != (2, 1):
-            raise ValueError(f"{type(self).__name__}.position must return 2 components, got {p.shape}")
+        p = self._symbolic_position(ts)
         return ca.Function("p", [ts], [p, ca.jacobian(p, ts)])
+
+    def check_finite(self, T_s: float, n: int = FINITE_CHECK_POINTS) -> None:
+        """ValueError unless position and velocity are finite at ``n`` times on [0, T_s] (s)."""
+        t = np.linspace(0.0, _positive("T_s", T_s), int(n))
+        p, v = self.sample(t), self.velocity(t)
+        bad = ~(np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(v), axis=1))
+        if np.any(bad):
+            k = int(np.argmax(bad))
+            raise ValueError(
+                f"{type(self).__name__}.position is not finite on [0, T_s]: at t = {t[k]:.6g} s position "
+                f"{p[k].tolist()} um, velocity {v[k].tolist()} um/s (write it with CasADi operations, "
+                "e.g. ca.sin, not math.sin)"
+            )
 
     def functions(self, scales: Scales) -> PathFunctions:
         """p and p' nondimensional (see :class:`PathFunctions`)."""
         tn = ca.SX.sym("t")
-        p = self.position(tn * scales.time_s) / scales.length_um
-        if p.shape != (2, 1):
-            raise ValueError(f"{type(self).__name__}.position must return 2 components, got {p.shape}")
+        p = self._symbolic_position(tn * scales.time_s) / scales.length_um
         v = ca.jacobian(p, tn)
         return PathFunctions(ca.Function("p_ref", [tn], [p]), ca.Function("v_ref", [tn], [v]))
 

@@ -104,6 +104,8 @@ class Problem:
             raise ValueError(f"path must be an ocp.paths.Path or None, got {type(self.path).__name__}")
         if self.mode != "point" and self.path is None:
             raise ValueError(f"path is required in mode {self.mode!r}, got None")
+        if self.path is not None:
+            self.path.check_finite(T)
         if self.mode == "tube":
             if self.eps_um is None:
                 raise ValueError("eps_um is required in tube mode, got None")

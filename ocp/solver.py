@@ -3,15 +3,26 @@ result by re-simulating its fields with CVODES.
 
 ``solve`` returns a :class:`ocp.solution.Solution` (method "ocp", piecewise-constant
 fields) whatever Ipopt reports: on failure it carries the last iterate, ``success`` is
-False and ``status`` is Ipopt's return status. ``success`` accepts "Solve_Succeeded" and
+False and ``status`` is Ipopt's return status, with a one-sentence hint in
+``stats["hint"]`` (see ``FAILURE_HINTS``). ``success`` accepts "Solve_Succeeded" and
 "Solved_To_Acceptable_Level" (see ``ACCEPTED_STATUSES``).
+
+Ctrl-C (SIGINT) during Ipopt is honoured at the next iteration: for the duration of the
+Ipopt call (main thread only) SIGINT sets a flag that the iteration callback turns into a
+stop request; ``solve`` then returns the last iterate with status ``"interrupted"``
+(Ipopt's own status, "User_Requested_Stop", stays in ``stats["return_status"]``).
 """
 
 from __future__ import annotations
 
+import contextlib
+import math
+import signal
+import threading
 import time
-from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import MISSING, asdict, dataclass, fields
+from types import FrameType, MappingProxyType
 from typing import Any
 
 import casadi as ca
@@ -31,6 +42,47 @@ RESIM_RTOL: float = 1e-10
 RESIM_ATOL: float = 1e-12
 """CVODES absolute tolerance of the re-simulation (ℓ, rad)."""
 INIT_KINDS: tuple[str, ...] = ("rest", "explicit", "cascade")
+INTERRUPTED_STATUS: str = "interrupted"
+"""``Solution.status`` of a solve stopped by Ctrl-C (SIGINT)."""
+INTERRUPTED_HINT: str = "stopped by Ctrl-C (SIGINT): the last iterate is saved, it is not a solution"
+FAILURE_HINTS: Mapping[str, str] = MappingProxyType(
+    {
+        "Infeasible_Problem_Detected": (
+            "delta, eps or Hmax may be too tight for this horizon; try a larger eps or T, "
+            "a smaller delta or a larger Hmax"
+        ),
+        "Maximum_Iterations_Exceeded": (
+            "Ipopt hit its iteration limit; raise --max-iter, or warm-start with --init explicit or cascade"
+        ),
+        "Maximum_WallTime_Exceeded": "Ipopt hit its wall-time limit (max_wall_time_s); raise it or use a smaller N",
+        "Maximum_CpuTime_Exceeded": "Ipopt hit its CPU-time limit; raise it or use a smaller N",
+        "Restoration_Failed": (
+            "Ipopt could not get back to a feasible point from this iterate; try another --init, "
+            "a coarser N first, or a looser delta, eps or Hmax"
+        ),
+        "Invalid_Number_Detected": (
+            "a NaN or inf appeared in the objective or constraints; check the parameters' scales, "
+            "the path (finite, written with CasADi operations) and the initial guess"
+        ),
+        "Diverging_Iterates": "the iterates grew without bound; bound the field with --hmax or start from --init explicit",
+        "Search_Direction_Becomes_Too_Small": (
+            "Ipopt stalled before its tolerance; the last iterate may be nearly optimal, try --init cascade or another N"
+        ),
+        "Error_In_Step_Computation": (
+            "the linearised KKT system was singular; try another --init, a positive delta or a different N"
+        ),
+        "Not_Enough_Degrees_Of_Freedom": (
+            "more equality constraints than unknowns; use a larger N or drop rest_at_end/exact tracking"
+        ),
+        "User_Requested_Stop": "the iteration callback asked Ipopt to stop",
+        "Feasible_Point_Found": "Ipopt stopped at a feasible point that is not proven optimal",
+    }
+)
+"""One sentence per Ipopt failure status: what it usually means here and what to try."""
+GENERIC_HINT: str = "Ipopt did not converge; try another --init, a different N or looser tolerances"
+"""Hint for an Ipopt failure status missing from FAILURE_HINTS."""
+NO_RESIM_STATUSES: frozenset[str] = frozenset({"Invalid_Number_Detected", "Diverging_Iterates"})
+"""Ipopt statuses whose last iterate is not worth re-simulating (non-finite or exploding)."""
 SAME_TIME_REL: float = 1e-12
 """Times closer than this (relative to max(1, T/τ)) are one re-simulation output time
 (a Radau element's last point and the next element's start)."""
@@ -77,15 +129,133 @@ class IpoptOptions:
         return {"ipopt": ip, "print_time": False}
 
 
-class _Progress(ca.Callback):
-    """Ipopt iteration callback: every PROGRESS_EVERY iterations, call ``report``."""
+# ---- outcome, hints, interruption ---------------------------------------------------------
+def failure_hint(status: str) -> str:
+    """The hint for an Ipopt return status ("" for the accepted ones)."""
+    if status in ACCEPTED_STATUSES:
+        return ""
+    if status == INTERRUPTED_STATUS:
+        return INTERRUPTED_HINT
+    return FAILURE_HINTS.get(status, GENERIC_HINT)
 
-    def __init__(self, tr: Transcription, report: Callable[[dict[str, float]], None]) -> None:
+
+def ipopt_outcome(return_status: str, interrupted: bool = False) -> dict[str, Any]:
+    """The outcome entries of ``Solution.stats`` for Ipopt's ``return_status``.
+
+    ``success`` only for an accepted status of a run that was not interrupted; ``status``
+    is what the Solution reports (Ipopt's status, or "interrupted"); ``hint`` is
+    :func:`failure_hint` of it.
+    """
+    status = INTERRUPTED_STATUS if interrupted else return_status
+    return {
+        "return_status": return_status,
+        "status": status,
+        "success": (not interrupted) and return_status in ACCEPTED_STATUSES,
+        "interrupted": bool(interrupted),
+        "hint": failure_hint(status),
+    }
+
+
+class _StopFlag:
+    """Set by the SIGINT handler of one solve; read by its iteration callback."""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+
+@contextlib.contextmanager
+def _sigint_requests_stop(flag: _StopFlag) -> Iterator[bool]:
+    """Within the block SIGINT sets ``flag`` instead of raising KeyboardInterrupt (which
+    Ipopt would not see until it finished by itself). Main thread only (elsewhere nothing
+    is installed); the previous handler is restored on exit. Yields whether installed."""
+    if threading.current_thread() is not threading.main_thread():
+        yield False
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        flag.requested = True
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield True
+    finally:
+        signal.signal(signal.SIGINT, previous if previous is not None else signal.SIG_DFL)
+
+
+def _check_ipopt_options(ipopt: Any) -> None:
+    """ValueError naming the field and value of an IpoptOptions field of the wrong kind
+    (the value ranges are Ipopt's to check: see :func:`_build_solver`)."""
+    if not isinstance(ipopt, IpoptOptions):
+        raise ValueError(f"ipopt must be an ocp.solver.IpoptOptions, got {type(ipopt).__name__}")
+    for f in fields(ipopt):
+        value, default = getattr(ipopt, f.name), f.default
+        if default is MISSING:
+            continue
+        if isinstance(default, bool):
+            ok = isinstance(value, (bool, np.bool_))
+        elif isinstance(default, int):
+            ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 0
+        elif isinstance(default, float):
+            ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+            ok = ok and not math.isnan(value) and value >= 0
+        elif isinstance(default, str):
+            ok = isinstance(value, str)
+        else:
+            continue
+        if not ok:
+            kind = "a non-negative integer" if isinstance(default, int) and not isinstance(default, bool) else (
+                "a non-negative number" if isinstance(default, float) else type(default).__name__
+            )
+            raise ValueError(f"ipopt.{f.name} must be {kind}, got {value!r}")
+
+
+def _build_solver(tr: Transcription, opts: dict[str, Any], ipopt: IpoptOptions) -> ca.Function:
+    """``casadi.nlpsol`` of ``tr``; options Ipopt rejects are a ValueError (one line)."""
+    try:
+        return ca.nlpsol("ocp", "ipopt", tr.nlp, opts)
+    except RuntimeError as err:
+        text = str(err)
+        if "option" not in text.lower():
+            raise
+        detail = [ln.strip() for ln in text.splitlines() if ln.strip()][-1].split(": ", 1)[-1]
+        raise ValueError(f"ipopt: Ipopt rejected the options ({detail}) in {ipopt!r}") from None
+
+
+def _check_transcribed_path(tr: Transcription) -> None:
+    """ValueError when the path's samples or the field scale built from its velocity are
+    not finite (a position that is NaN at isolated times, or a velocity that blows up)."""
+    name = type(tr.problem.path).__name__ if tr.problem.path is not None else "path"
+    for label, arr in (("collocation", getattr(tr, "p_ref_colloc", None)), ("mesh", getattr(tr, "p_ref_mesh", None))):
+        if arr is not None and not np.all(np.isfinite(arr)):
+            bad = int(np.argmax(~np.all(np.isfinite(arr), axis=1)))
+            raise ValueError(f"path {name}.position is not finite at {label} point {bad} of the grid: {arr[bad].tolist()}")
+    if not math.isfinite(float(tr.field_scale)):
+        raise ValueError(f"path {name}: its velocity is not finite on [0, T_s] (field scale {tr.field_scale!r})")
+
+
+def _skipped_resimulation(reason: str) -> dict[str, Any]:
+    return {
+        "resim_error_ell": float("nan"),
+        "resim_error_um": float("nan"),
+        "resim_error_end_ell": float("nan"),
+        "resim_state_error_max": float("nan"),
+        "resim_status": f"skipped: {reason}",
+    }
+
+
+class _Progress(ca.Callback):
+    """Ipopt iteration callback: every PROGRESS_EVERY iterations, call ``report`` (if
+    any); after each iteration, ask Ipopt to stop when ``stop.requested`` is set."""
+
+    def __init__(
+        self, tr: Transcription, report: Callable[[dict[str, float]], None] | None, stop: _StopFlag | None = None
+    ) -> None:
         ca.Callback.__init__(self)
         self.nx_ = tr.layout.n_w
         self.ng_ = int(tr.lbg.size)
         self.lbg, self.ubg = tr.lbg, tr.ubg
         self.report = report
+        self.stop = stop if stop is not None else _StopFlag()
         self.count = 0
         self.t0 = time.perf_counter()
         self.construct("progress", {})
@@ -113,7 +283,7 @@ class _Progress(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg: list[ca.DM]) -> list[ca.DM]:
-        if self.count % PROGRESS_EVERY == 0:
+        if self.report is not None and self.count % PROGRESS_EVERY == 0:
             g = np.asarray(arg[ca.nlpsol_out().index("g")]).ravel()
             viol = float(np.max(np.concatenate([[0.0], self.lbg - g, g - self.ubg])))
             self.report(
@@ -125,7 +295,8 @@ class _Progress(ca.Callback):
                 }
             )
         self.count += 1
-        return [ca.DM(0)]
+        # a nonzero return asks Ipopt to stop (it returns User_Requested_Stop)
+        return [ca.DM(1 if self.stop.requested else 0)]
 
 
 def _print_progress(info: dict[str, float]) -> None:
@@ -286,25 +457,37 @@ def solve(
             :func:`ocp.collocation.transcribe`): a few seconds more to build, several
             times less time in function evaluations.
 
-    The stats dict holds return_status, success, iterations, objective, wall_time_s,
-    build_time_s, t_wall_nlp_fg (s in Ipopt's function evaluations), init,
-    init_iterations (the N/2 solve of a cascade), resim_error_ell, resim_error_um.
+    The stats dict holds return_status (Ipopt's), success, interrupted, hint (one
+    sentence, "" on success), iterations, objective, wall_time_s, build_time_s,
+    t_wall_nlp_fg (s in Ipopt's function evaluations), init, init_iterations (the N/2
+    solve of a cascade), resim_error_ell, resim_error_um, resim_status.
+
+    Ctrl-C during Ipopt stops it at the next iteration; the Solution then has status
+    "interrupted" and the last iterate (not re-simulated). Ctrl-C during the explicit
+    initial guess raises KeyboardInterrupt as usual; during the re-simulation it is
+    caught and the Solution is returned as interrupted. Bad arguments are a ValueError.
     """
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be an ocp.problem.Problem, got {type(problem).__name__}")
     if not isinstance(grid, Grid):
         raise ValueError(f"grid must be an ocp.collocation.Grid, got {type(grid).__name__}")
-    if not isinstance(init, Solution) and init not in INIT_KINDS:
+    if not isinstance(init, Solution) and not (isinstance(init, str) and init in INIT_KINDS):
         raise ValueError(f"init must be one of {INIT_KINDS} or a Solution, got {init!r}")
+    _check_ipopt_options(ipopt)
+    if progress is not None and not isinstance(progress, bool) and not callable(progress):
+        raise ValueError(f"progress must be None, a bool or a callable, got {progress!r}")
+    if not isinstance(jit, (bool, np.bool_)):
+        raise ValueError(f"jit must be a bool, got {jit!r}")
     t_build = time.perf_counter()
     tr = transcribe(problem, grid, jit=jit)
+    _check_transcribed_path(tr)
     opts = ipopt.nlpsol_options()
     opts.update(tr.derivatives)
-    cb = None
-    if progress:
-        cb = _Progress(tr, _print_progress if progress is True else progress)
-        opts["iteration_callback"] = cb
-    nlp_solver = ca.nlpsol("ocp", "ipopt", tr.nlp, opts)
+    stop = _StopFlag()
+    report = None if not progress else (_print_progress if progress is True else progress)
+    cb = _Progress(tr, report, stop)
+    opts["iteration_callback"] = cb
+    nlp_solver = _build_solver(tr, opts, ipopt)
     build_time = time.perf_counter() - t_build
 
     init_stats: dict[str, Any] = {"init": init if isinstance(init, str) else f"solution:{init.method}"}
@@ -320,6 +503,9 @@ def solve(
         x0 = guess_from_solution(tr, guess)
     else:  # cascade
         coarse = solve(problem, grid.halved(), init="rest", ipopt=ipopt, jit=jit)
+        if coarse.status == INTERRUPTED_STATUS:  # what exists is the coarse iterate
+            coarse.stats["interrupted_in"] = f"cascade: the N = {grid.halved().N} solve"
+            return coarse
         init_stats["init_iterations"] = coarse.stats["iterations"]
         init_stats["init_status"] = coarse.status
         init_stats["init_wall_time_s"] = coarse.stats["wall_time_s"]
@@ -327,7 +513,8 @@ def solve(
     init_time = time.perf_counter() - t_init
 
     t0 = time.perf_counter()
-    result = nlp_solver(x0=x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
+    with _sigint_requests_stop(stop):
+        result = nlp_solver(x0=x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
     wall = time.perf_counter() - t0
     st = nlp_solver.stats()
     x_opt = np.asarray(result["x"], dtype=float).ravel()
@@ -336,8 +523,6 @@ def solve(
     fg_keys = [k for k in st if k.startswith("t_wall_nlp_")]
     viol = float(np.max(np.concatenate([[0.0], tr.lbg - g_opt, g_opt - tr.ubg])))
     stats: dict[str, Any] = {
-        "return_status": status,
-        "success": status in ACCEPTED_STATUSES,
         "iterations": int(st.get("iter_count", -1)),
         "objective": float(result["f"]),
         "wall_time_s": wall,
@@ -351,8 +536,23 @@ def solve(
         "field_scale_H0": tr.field_scale,
     }
     stats.update(init_stats)
-    stats.update(resimulate(tr, x_opt))
+    interrupted = stop.requested
+    if interrupted:
+        stats.update(_skipped_resimulation("interrupted"))
+    elif status in NO_RESIM_STATUSES or not np.all(np.isfinite(x_opt)):
+        stats.update(_skipped_resimulation(f"Ipopt status {status}"))
+    else:
+        try:
+            stats.update(resimulate(tr, x_opt))
+        except KeyboardInterrupt:
+            interrupted = True
+            stats.update(_skipped_resimulation("interrupted"))
+    outcome = ipopt_outcome(status, interrupted)
+    sol_status = outcome.pop("status")
+    stats.update(outcome)
     sol = tr.solution_from(x_opt, stats)
+    sol.status = sol_status
+    sol.success = bool(outcome["success"])
     return sol
 
 

@@ -7,6 +7,7 @@ value named); 130 interrupted (what was computed is saved, marked "interrupted")
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path as FsPath
 from typing import Any
@@ -38,6 +39,17 @@ def _float(text: str) -> float:
         return float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+
+
+def _check_out(out: FsPath) -> None:
+    """ValueError unless results can be written under ``out`` (checked before any work)."""
+    probe = FsPath(out)
+    if probe.exists() and not probe.is_dir():
+        raise ValueError(f"--out {str(out)!r} exists and is not a folder")
+    while not probe.exists():  # the nearest existing ancestor must be a writable folder
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise ValueError(f"--out {str(out)!r}: cannot write under {str(probe)!r}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -114,10 +126,17 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     from scenarios.runner import solve_scenario
 
     scenarios = list(registry().values()) if args.name == "all" else [get(args.name)]
+    _check_out(args.out)
+    planned: list[tuple[Any, Any]] = []
+    for sc in scenarios:  # bad combinations fail here, before any work
+        try:
+            settings = sc.ocp.with_overrides(**_overrides(args))
+            sc.problem(settings)
+        except ValueError as err:
+            raise ValueError(f"[{sc.name}] {err}") from None
+        planned.append((sc, settings))
     status = EXIT_OK
-    for sc in scenarios:
-        settings = sc.ocp.with_overrides(**_overrides(args))
-        sc.problem(settings)  # bad combinations fail here, before any work
+    for sc, settings in planned:
         res = solve_scenario(sc, args.out, settings, progress=not args.quiet, gif=not args.no_gif,
                              log=(lambda *a: None) if args.quiet else print)
         print(f"[{sc.name}] results in {res.out_dir}/")
@@ -137,8 +156,12 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from scenarios.runner import SUCCESS_STATUSES, compare_scenario
 
     sc = get(args.name)
+    _check_out(args.out)
     table = compare_scenario(sc, args.out, progress=not args.quiet)
     print(f"[{sc.name}] comparison in {args.out / sc.name / 'compare'}/")
+    if table.get("interrupted"):
+        print(f"[{sc.name}] interrupted: the rows computed so far are saved with status 'interrupted'", file=sys.stderr)
+        return EXIT_INTERRUPTED
     failed = [k for k, r in table["rows"].items() if k != "explicit" and r["status"] not in SUCCESS_STATUSES]
     if failed:
         print(f"[{sc.name}] not solved: {', '.join(failed)}", file=sys.stderr)
@@ -149,6 +172,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 def _cmd_controllability(args: argparse.Namespace) -> int:
     from scenarios.controllability import run
 
+    _check_out(args.out)
     out = args.out / "controllability"
     run(out, progress=not args.quiet)
     print(f"controllability results in {out}/")

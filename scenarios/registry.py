@@ -91,8 +91,10 @@ class OcpSettings:
                 raise ScenarioError(f"unknown optimal-control setting {key!r}")
         if grid_kw:
             out = replace(out, grid=replace(out.grid, **grid_kw))
-        if out.init not in INIT_KINDS:
+        if not isinstance(out.init, str) or out.init not in INIT_KINDS:
             raise ScenarioError(f"init must be one of {INIT_KINDS}, got {out.init!r}")
+        if isinstance(out.max_iter, bool) or not isinstance(out.max_iter, int) or out.max_iter < 1:
+            raise ScenarioError(f"max_iter must be a positive integer, got {out.max_iter!r}")
         return replace(out, problem=problem)
 
 
@@ -202,6 +204,9 @@ def scenario_from_dict(name: str, data: dict[str, Any], src: str = "<dict>") -> 
     eps = compare.get("eps_um", [])
     if not isinstance(eps, list):
         raise ScenarioError(f"{src}: [compare] eps_um must be a list, got {eps!r}")
+    for i, e in enumerate(eps):
+        if _number(src, f"[compare] eps_um[{i}]", e) <= 0:
+            raise ScenarioError(f"{src}: [compare] eps_um[{i}] must be positive, got {e!r}")
     T_s = _number(src, "T_s", data["T_s"])
     if T_s <= 0:
         raise ScenarioError(f"{src}: T_s must be positive, got {T_s!r}")
@@ -236,6 +241,10 @@ def load_file(path: str | FsPath) -> Scenario:
         raise ScenarioError(f"scenario file {str(p)!r} does not exist") from None
     except tomllib.TOMLDecodeError as err:
         raise ScenarioError(f"{p}: not valid TOML: {err}") from None
+    except UnicodeDecodeError as err:
+        raise ScenarioError(f"{p}: not a UTF-8 text file: {err}") from None
+    except OSError as err:
+        raise ScenarioError(f"scenario file {str(p)!r} cannot be read: {err.strerror or err}") from None
     return scenario_from_dict(p.stem, data, str(p))
 
 

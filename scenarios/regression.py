@@ -2,18 +2,18 @@
 
 ``tests/regression/NAME.json`` holds, for each pinned mode of scenario NAME, Ipopt's return
 status, iteration count and objective, computed with the scenario's ``[regression]`` settings
-(a grid small enough for the test suite) from the "rest" initial guess (deterministic: it does
-not depend on the explicit method's integrator). Only ``make regression-update`` (this module
-with ``--update``) writes them; it prints old and new values side by side.
+(a grid small enough for the test suite; the scenario's own settings when it has none),
+including its initial guess. Only ``make regression-update`` (this module with ``--update``)
+writes them; it prints old and new values side by side.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 from pathlib import Path as FsPath
 from typing import Any
 
+from ocp.explicit import track
 from ocp.solution import Solution, atomic_write_text, to_json
 from ocp.solver import solve
 from scenarios.registry import OcpSettings, Scenario, registry
@@ -26,9 +26,8 @@ different BLAS/MUMPS build but catches any change of the model or the transcript
 
 
 def pinned_settings(sc: Scenario) -> dict[str, OcpSettings]:
-    """The modes pinned for ``sc``: its own mode, from rest, on its regression grid."""
+    """The modes pinned for ``sc``: its own mode, on its regression grid."""
     base = sc.regression if sc.regression is not None else sc.ocp
-    base = replace(base, init="rest")
     mode = base.problem.get("mode", "penalty")
     return {mode: base}
 
@@ -38,7 +37,10 @@ def compute(sc: Scenario) -> tuple[dict[str, Any], dict[str, Solution]]:
     record: dict[str, Any] = {"scenario": sc.name, "modes": {}}
     sols: dict[str, Solution] = {}
     for mode, settings in pinned_settings(sc).items():
-        sol = solve(sc.problem(settings), settings.grid, init=settings.init, ipopt=sc.ipopt(settings))
+        init: Any = settings.init
+        if init == "explicit":
+            init = track(sc.params, sc.path, sc.T_s, theta0_rad=sc.theta0_rad, options=sc.explicit)
+        sol = solve(sc.problem(settings), settings.grid, init=init, ipopt=sc.ipopt(settings))
         sols[mode] = sol
         record["modes"][mode] = {
             "status": sol.status,

@@ -9,13 +9,19 @@ the previous results untouched (or, on Ctrl-C, the partial results marked "inter
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import os
 import shutil
+import signal
+import sys
 import tempfile
+import threading
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
+from types import FrameType
 from typing import Any
 
 import casadi as ca
@@ -27,7 +33,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from ocp import plots  # noqa: E402
 from ocp.explicit import track  # noqa: E402
 from ocp.solution import Solution, atomic_write_text, to_json  # noqa: E402
-from ocp.solver import solve  # noqa: E402
+from ocp.solver import INTERRUPTED_STATUS, solve  # noqa: E402
 from scenarios.progress import progress as progress_bar  # noqa: E402
 from scenarios.registry import OcpSettings, Scenario  # noqa: E402
 
@@ -69,6 +75,8 @@ def method_summary(sol: Solution) -> dict[str, Any]:
         "t_end_s": s.get("t_end_s"),
         "resim_error_um": sol.stats.get("resim_error_um"),
         "control": sol.control,
+        "return_status": sol.stats.get("return_status"),
+        "hint": sol.stats.get("hint"),
     }
 
 
@@ -91,26 +99,72 @@ class RunResult:
 
 
 class _Staging:
-    """A folder assembled beside ``final`` and swapped in whole by :meth:`commit`."""
+    """A folder assembled beside ``final`` and swapped in whole by :meth:`commit`.
+
+    Until the swap, ``final`` (if any) is untouched; the swap itself runs with SIGINT
+    deferred (see :func:`_sigint_deferred`), so Ctrl-C can never leave ``final`` missing
+    or half-replaced. Everything in the folder is made readable as the umask allows
+    (the temporary files and folder are created owner-only).
+    """
 
     def __init__(self, final: FsPath) -> None:
         self.final = final
         final.parent.mkdir(parents=True, exist_ok=True)
         self.dir = FsPath(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent))
 
+    def _publish_modes(self) -> None:
+        mask = _umask()
+        os.chmod(self.dir, 0o777 & ~mask)
+        for root, dirs, files in os.walk(self.dir):
+            for d in dirs:
+                os.chmod(os.path.join(root, d), 0o777 & ~mask)
+            for f in files:
+                os.chmod(os.path.join(root, f), 0o666 & ~mask)
+
     def commit(self) -> None:
-        old = None
-        if self.final.exists():
-            old = self.final.with_name(f".{self.final.name}.old-{os.getpid()}")
-            if old.exists():
-                shutil.rmtree(old)
-            os.replace(self.final, old)
-        os.replace(self.dir, self.final)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        """Swap the staged folder in; a Ctrl-C during the swap is raised after it."""
+        self._publish_modes()
+        with _sigint_deferred() as late:
+            old = None
+            if self.final.exists():
+                old = self.final.with_name(f".{self.final.name}.old-{os.getpid()}")
+                if old.exists():
+                    shutil.rmtree(old)
+                os.replace(self.final, old)
+            os.replace(self.dir, self.final)
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+        if late:
+            raise KeyboardInterrupt
 
     def discard(self) -> None:
         shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def _umask() -> int:
+    """The process umask (read by setting and restoring it)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def _sigint_deferred() -> Iterator[list[int]]:
+    """Within the block a SIGINT is recorded in the yielded list instead of raised (the
+    caller decides what to do after). Main thread only (elsewhere: no change)."""
+    caught: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield caught
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        caught.append(signum)
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield caught
+    finally:
+        signal.signal(signal.SIGINT, previous if previous is not None else signal.SIG_DFL)
 
 
 def _tag(sol: Solution, sc: Scenario) -> Solution:
@@ -120,6 +174,20 @@ def _tag(sol: Solution, sc: Scenario) -> Solution:
     return sol
 
 
+def _save_figure(out: FsPath, name: str, write: Callable[[str], Any]) -> None:
+    """Write a figure file through a hidden partial file renamed into place, so an
+    interruption leaves no half-written figure (the partial one is removed)."""
+    stem, suffix = os.path.splitext(name)
+    partial = out / f".{stem}.partial{suffix}"
+    try:
+        write(os.fspath(partial))
+        os.replace(partial, out / name)
+    except BaseException:
+        if partial.exists():
+            partial.unlink()
+        raise
+
+
 def _figures(out: FsPath, sc: Scenario, sols: dict[str, Solution], gif: bool) -> list[str]:
     written = []
     n = len(sols)
@@ -127,18 +195,17 @@ def _figures(out: FsPath, sc: Scenario, sols: dict[str, Solution], gif: bool) ->
     for ax, (label, sol) in zip(axes[0], sols.items()):
         plots.snapshots(sol, ax=ax, title=f"{sc.name} — {label}: {sol.status}")
     fig.tight_layout()
-    fig.savefig(out / "snapshots.png", dpi=FIGURE_DPI)
+    _save_figure(out, "snapshots.png", lambda f: fig.savefig(f, dpi=FIGURE_DPI))
     plt.close(fig)
     written.append("snapshots.png")
     for label, sol in sols.items():
         fig = plots.timeseries(sol, title=f"{sc.name} — {label}: {sol.status}")
-        fig.savefig(out / f"timeseries_{label}.png", dpi=FIGURE_DPI)
+        _save_figure(out, f"timeseries_{label}.png", lambda f: fig.savefig(f, dpi=FIGURE_DPI))
         plt.close(fig)
         written.append(f"timeseries_{label}.png")
     if gif:
         best = sols.get("ocp") or next(iter(sols.values()))
-        fig = plots.animate(best, out / "swimmer.gif")
-        plt.close(fig)
+        _save_figure(out, "swimmer.gif", lambda f: plt.close(plots.animate(best, f)))
         written.append("swimmer.gif")
     return written
 
@@ -151,7 +218,13 @@ def solve_scenario(
     gif: bool = True,
     log: Any = print,
 ) -> RunResult:
-    """Explicit method, then the optimal control, then files in ``out_root/NAME``."""
+    """Explicit method, then the optimal control, then files in ``out_root/NAME``.
+
+    Ctrl-C (KeyboardInterrupt, or an optimal control returned as "interrupted") stops
+    the run: what exists is saved, summary.json says ``"status": "interrupted"`` (and
+    ``"interrupted_during"``), and ``RunResult.interrupted`` is set. Any other exception
+    discards the staged folder (the previous results stay) and propagates.
+    """
     settings = sc.ocp if settings is None else settings
     problem = sc.problem(settings)
     stage = _Staging(out_root / sc.name)
@@ -164,6 +237,7 @@ def solve_scenario(
         "versions": versions(),
         "methods": {},
     }
+    step = "explicit method"
     try:
         t0 = time.perf_counter()
         log(f"[{sc.name}] explicit method (exact tracking) over T = {sc.T_s:.4g} s ...")
@@ -181,63 +255,111 @@ def solve_scenario(
             f"[{sc.name}] optimal control: mode {problem.mode}, N = {g.N}, {g.scheme} degree {g.degree}, "
             f"{g.elements} elements/interval, init {settings.init} ..."
         )
+        step = "optimal control"
         init: Any = ex if settings.init == "explicit" else settings.init
         oc = _tag(solve(problem, g, init=init, ipopt=sc.ipopt(settings), progress=progress), sc)
         sols["ocp"] = result.ocp = oc
         summary["methods"]["ocp"] = method_summary(oc)
         oc.save(stage.dir / "ocp")
-        log(
-            f"[{sc.name}] ocp: {oc.status} in {oc.stats.get('iterations')} iterations, "
-            f"{oc.stats.get('wall_time_s', float('nan')):.3g} s; objective {oc.stats.get('objective', float('nan')):.6g}, "
-            f"energy {oc.energy_mT2_s:.4g} mT^2 s, re-simulated error {oc.stats.get('resim_error_um', float('nan')):.3g} um"
-        )
+        if oc.status == INTERRUPTED_STATUS:
+            result.interrupted = True
+            summary["status"] = "interrupted"
+            summary["interrupted_during"] = step
+        else:
+            log(
+                f"[{sc.name}] ocp: {oc.status} in {oc.stats.get('iterations')} iterations, "
+                f"{oc.stats.get('wall_time_s', float('nan')):.3g} s; objective {oc.stats.get('objective', float('nan')):.6g}, "
+                f"energy {oc.energy_mT2_s:.4g} mT^2 s, re-simulated error {oc.stats.get('resim_error_um', float('nan')):.3g} um"
+            )
+        step = "figures"
+        if not result.interrupted:
+            result.files += _figures(stage.dir, sc, sols, gif)
     except KeyboardInterrupt:
         result.interrupted = True
         summary["status"] = "interrupted"
-        for label, sol in sols.items():
-            sol.save(stage.dir / label)
+        summary["interrupted_during"] = step
+        try:
+            with _sigint_deferred():
+                for label, sol in sols.items():
+                    sol.save(stage.dir / label)
+        except BaseException:
+            stage.discard()
+            raise
+    except BaseException:
+        stage.discard()
+        raise
     summary.setdefault("status", "completed" if result.ocp_ok else "ocp_failed")
     result.summary = summary
     try:
-        if sols and not result.interrupted:
-            result.files += _figures(stage.dir, sc, sols, gif)
-        atomic_write_text(stage.dir / "summary.json", to_json(summary))
+        with _sigint_deferred() as late:
+            atomic_write_text(stage.dir / "summary.json", to_json(summary))
         stage.commit()
     except BaseException:
         stage.discard()
         raise
+    if late and not result.interrupted:  # Ctrl-C while writing: the results are whole, now stop
+        raise KeyboardInterrupt
     return result
 
 
 def compare_scenario(sc: Scenario, out_root: FsPath, progress: bool = True, log: Any = print) -> dict[str, Any]:
     """Exact tracking against the optimal control in its modes, and the Pareto sweep of
-    energy against ε (tube mode); writes ``OUT/NAME/compare/``."""
+    energy against ε (tube mode); writes ``OUT/NAME/compare/``.
+
+    Every run's problem is validated before any work. Ctrl-C stops the sweep: the rows
+    computed so far are saved with ``"status": "interrupted"`` (no figures) and the
+    returned table has ``"interrupted": True``.
+    """
     base = sc.ocp
-    t0 = time.perf_counter()
-    ex = _tag(track(sc.params, sc.path, sc.T_s, theta0_rad=sc.theta0_rad, options=sc.explicit), sc)
-    ex.stats.setdefault("wall_time_s", time.perf_counter() - t0)
-    rows: dict[str, dict[str, Any]] = {"explicit": method_summary(ex)}
     runs: list[tuple[str, OcpSettings]] = [
         ("exact", base.with_overrides(mode="exact")),
         ("penalty", base.with_overrides(mode="penalty")),
     ]
     eps_list = list(sc.compare_eps_um)
     runs += [(f"tube eps={e:g}", base.with_overrides(mode="tube", eps_um=e)) for e in eps_list]
+    problems = {label: sc.problem(settings) for label, settings in runs}  # bad input: before any work
+    rows: dict[str, dict[str, Any]] = {}
     sols: dict[str, Solution] = {}
-    for label, settings in progress_bar(runs, len(runs), f"[{sc.name}] compare", enabled=progress):
-        init: Any = ex if settings.init == "explicit" else settings.init
-        sol = _tag(solve(sc.problem(settings), settings.grid, init=init, ipopt=sc.ipopt(settings)), sc)
-        sols[label] = sol
-        rows[label] = method_summary(sol)
+    ex: Solution | None = None
+    interrupted = False
+    try:
+        t0 = time.perf_counter()
+        ex = _tag(track(sc.params, sc.path, sc.T_s, theta0_rad=sc.theta0_rad, options=sc.explicit), sc)
+        ex.stats.setdefault("wall_time_s", time.perf_counter() - t0)
+        rows["explicit"] = method_summary(ex)
+        for label, settings in progress_bar(runs, len(runs), f"[{sc.name}] compare", enabled=progress):
+            init: Any = ex if settings.init == "explicit" else settings.init
+            sol = _tag(solve(problems[label], settings.grid, init=init, ipopt=sc.ipopt(settings)), sc)
+            sols[label] = sol
+            rows[label] = method_summary(sol)
+            if sol.status == INTERRUPTED_STATUS:
+                interrupted = True
+                break
+    except KeyboardInterrupt:
+        interrupted = True
+    if interrupted and progress:
+        sys.stderr.write("\n")
+    table: dict[str, Any] = {
+        "scenario": sc.name,
+        "status": "interrupted" if interrupted else "completed",
+        "rows": rows,
+        "versions": versions(),
+    }
     stage = _Staging(out_root / sc.name / "compare")
     try:
-        table = {"scenario": sc.name, "rows": rows, "versions": versions()}
-        atomic_write_text(stage.dir / "comparison.json", to_json(table))
-        _compare_figures(stage.dir, sc, ex, sols, eps_list)
+        with _sigint_deferred() as late:
+            atomic_write_text(stage.dir / "comparison.json", to_json(table))
+        if late:
+            interrupted = True
+            table["status"] = "interrupted"
+            atomic_write_text(stage.dir / "comparison.json", to_json(table))
+        if not interrupted and ex is not None:
+            _compare_figures(stage.dir, sc, ex, sols, eps_list)
         stage.commit()
     except BaseException:
         stage.discard()
         raise
+    table["interrupted"] = interrupted
     for label, row in rows.items():
         log(
             f"  {label:18s} {row['status']:28s} energy {_fmt(row['energy_mT2_s'])} mT^2 s  max|H| "
