@@ -27,7 +27,12 @@ instead took 14 s to build at N = 100 and 65 ms per Hessian.
 
 from __future__ import annotations
 
+import logging
 import math
+import os
+import shutil
+import subprocess
+import tempfile
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -41,8 +46,12 @@ from ocp.solution import Solution, D_along
 SCHEMES: tuple[str, ...] = ("radau", "legendre")
 MAX_DEGREE: int = 9
 """Highest degree casadi.collocation_points supplies."""
-JIT_FLAGS: str = "-O0"
-"""C compiler optimisation flag for jit=True (-O1 runs ~1.5x faster but compiles ~6x longer)."""
+JIT_COMPILER: str = "gcc"
+"""C compiler used by jit=True (looked up on PATH; without it the build falls back to
+CasADi's interpreter with a one-line notice)."""
+JIT_FLAGS: tuple[str, ...] = ("-O0", "-shared", "-fPIC")
+"""Compiler flags for jit=True. Measured on the benchmark element Functions: -O1 runs the
+Hessian ~1.6x faster than -O0 but takes ~6x longer to compile (20 s against 3 s)."""
 FIELD_SCALE_FLOOR: float = 1e-3
 """Smallest field scale (units H₀) used to normalise the field variables."""
 D_SCALE_FLOOR: float = 1e-6
@@ -85,6 +94,8 @@ class Grid:
             raise ValueError(f"degree must be at most {MAX_DEGREE}, got {self.degree!r}")
         if self.scheme not in SCHEMES:
             raise ValueError(f"scheme must be one of {SCHEMES}, got {self.scheme!r}")
+        if isinstance(self.grading, bool) or not isinstance(self.grading, (int, float, np.integer, np.floating)):
+            raise ValueError(f"grading must be a finite number >= 1, got {self.grading!r}")
         g = float(self.grading)
         if not math.isfinite(g) or g < 1.0:
             raise ValueError(f"grading must be a finite number >= 1, got {self.grading!r}")
@@ -311,6 +322,40 @@ def _assembly(nrow: int, ncol: int, rows: np.ndarray, cols: np.ndarray) -> tuple
     return sp, A
 
 
+def _jit_compile(funs: dict[str, ca.Function]) -> dict[str, ca.Function] | None:
+    """The same Functions compiled to C by JIT_COMPILER (one compiler process per
+    Function, run in parallel), or None, after a one-line notice, when there is no
+    compiler or compiling fails (the caller then keeps the interpreted Functions).
+    The compiled Functions have no derivatives: they serve the hand-assembled jac_g and
+    hess_lag only."""
+    log = logging.getLogger(__name__)
+    cc = shutil.which(JIT_COMPILER)
+    if cc is None:
+        log.warning("jit: no C compiler %r on PATH; using CasADi's interpreter instead", JIT_COMPILER)
+        return None
+    out: dict[str, ca.Function] = {}
+    with tempfile.TemporaryDirectory(prefix="ocp_jit_") as tmp:
+        jobs = []
+        for name, f in funs.items():
+            cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+            cg.add(f)
+            cg.generate(tmp + os.sep)
+            src, lib = os.path.join(tmp, f"{name}.c"), os.path.join(tmp, f"{name}.so")
+            cmd = [cc, *JIT_FLAGS, src, "-o", lib, "-lm"]
+            jobs.append((name, lib, subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)))
+        failed = ""
+        for name, lib, proc in jobs:
+            _, err = proc.communicate()
+            if proc.returncode != 0:
+                failed = failed or f"{name}: {err.strip().splitlines()[-1] if err.strip() else proc.returncode}"
+            elif not failed:
+                out[name] = ca.external(name, lib)  # loaded now, so the file may go
+        if failed:
+            log.warning("jit: compiling failed (%s); using CasADi's interpreter instead", failed)
+            return None
+    return out
+
+
 def _triplets(sp: ca.Sparsity) -> tuple[np.ndarray, np.ndarray]:
     r, c = sp.get_triplet()
     return np.asarray(r, dtype=np.int64), np.asarray(c, dtype=np.int64)
@@ -324,8 +369,10 @@ def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False) -> T
     elements; its Jacobian and the Hessian of its Lagrangian are taken per element and
     summed into the global sparse matrices, so evaluation and build costs grow linearly
     in the number of elements. The few global terms (objective, exact/point conditions,
-    |H| ≤ Hmax) are SX of w. ``jit`` compiles the element Functions with the system C
-    compiler (faster evaluation, a few seconds more to build).
+    |H| ≤ Hmax) are SX of w. ``jit`` compiles the element Functions with JIT_COMPILER
+    (on the benchmark grid 6x less time in function evaluations, 2-3 s more to build;
+    bit-identical values); without a working compiler it logs one warning line and
+    builds without jit. Every element Function has its common subexpressions merged.
     """
 
     t_start = time.perf_counter()
@@ -383,12 +430,17 @@ def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False) -> T
     lam_e = ca.SX.sym("lam", nc)
     J_e = ca.jacobian(c_e, v)
     H_e = ca.triu(ca.hessian(ca.dot(lam_e, c_e), v)[0])
-    fopts: dict[str, Any] = {}
+    # common subexpressions merged (the same values, bit for bit): on the benchmark grid
+    # 18 % fewer instructions in the Hessian, 36 % in the Jacobian, 33 % in c
+    elem_funs = {
+        "elem_c": ca.Function("elem_c", [v, q], [ca.cse(c_e)]),
+        "elem_J": ca.Function("elem_J", [v, q], [ca.cse(ca.vertcat(*J_e.nonzeros()))]),
+        "elem_H": ca.Function("elem_H", [v, q, lam_e], [ca.cse(ca.vertcat(*H_e.nonzeros()))]),
+    }
+    f_c_sx = elem_funs["elem_c"]  # keeps its derivatives (nlpsol differentiates the nlp's g)
     if jit:
-        fopts = {"jit": True, "compiler": "shell", "jit_options": {"flags": [JIT_FLAGS], "verbose": False}}
-    f_c = ca.Function("elem_c", [v, q], [c_e], fopts)
-    f_J = ca.Function("elem_J", [v, q], [ca.vertcat(*J_e.nonzeros())], fopts)
-    f_H = ca.Function("elem_H", [v, q, lam_e], [ca.vertcat(*H_e.nonzeros())], fopts)
+        elem_funs = _jit_compile(elem_funs) or elem_funs
+    f_c, f_J, f_H = elem_funs["elem_c"], elem_funs["elem_J"], elem_funs["elem_H"]
     Jr, Jc = _triplets(J_e.sparsity())
     Hr, Hc = _triplets(H_e.sparsity())
 
@@ -454,14 +506,14 @@ def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False) -> T
     Vx = ca.reshape(x[V_idx.T.ravel().tolist()], nv, Ne)
     Qd = ca.DM(Q)
     par = ("serial", 1)  # measured: 'thread' with 2 threads was slower on 2 cores
-    g_el = ca.vec(f_c.map(Ne, *par)(Vx, Qd))
-    g_mx = ca.vertcat(g_el, gg_fun(x))
+    g_mx = ca.vertcat(ca.vec(f_c_sx.map(Ne, *par)(Vx, Qd)), gg_fun(x))
+    g_fast = ca.vertcat(ca.vec(f_c.map(Ne, *par)(Vx, Qd)), gg_fun(x)) if f_c is not f_c_sx else g_mx
     # Jacobian: element rows e·nc + r, columns V_idx[c, e]
     rows = np.concatenate([(e_idx[None, :] * nc + Jr[:, None]).ravel(order="F"), ng_el + Jgr])
     cols = np.concatenate([V_idx[Jc, :].ravel(order="F"), Jgc])
     spJ, AJ = _assembly(ng, lay.n_w, rows, cols)
     J_nz = ca.vertcat(ca.vec(f_J.map(Ne, *par)(Vx, Qd)), Jg_fun(x))
-    jac_g = ca.Function("jac_g", [x, p], [g_mx, ca.MX(spJ, ca.mtimes(AJ, J_nz))], ["x", "p"], ["g", "jac_g_x"])
+    jac_g = ca.Function("jac_g", [x, p], [g_fast, ca.MX(spJ, ca.mtimes(AJ, J_nz))], ["x", "p"], ["g", "jac_g_x"])
     # Hessian (upper triangle): local (i, j) → global (min, max) of V_idx
     gi, gj = V_idx[Hr, :], V_idx[Hc, :]
     rows = np.concatenate([np.minimum(gi, gj).ravel(order="F"), np.minimum(Hgr, Hgc)])

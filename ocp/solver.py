@@ -42,6 +42,10 @@ RESIM_RTOL: float = 1e-10
 RESIM_ATOL: float = 1e-12
 """CVODES absolute tolerance of the re-simulation (ℓ, rad)."""
 INIT_KINDS: tuple[str, ...] = ("rest", "explicit", "cascade")
+JIT_AUTO_ELEMENTS: int = 200
+"""With jit="auto", compile the element Functions from this many collocation elements on:
+measured break-even of the 1.3-1.9 s compile against the evaluation time saved lies
+between 100 and 200 elements (benchmark problem, 2 cores)."""
 INTERRUPTED_STATUS: str = "interrupted"
 """``Solution.status`` of a solve stopped by Ctrl-C (SIGINT)."""
 INTERRUPTED_HINT: str = "stopped by Ctrl-C (SIGINT): the last iterate is saved, it is not a solution"
@@ -439,7 +443,7 @@ def solve(
     ipopt: IpoptOptions = IpoptOptions(),
     progress: bool | Callable[[dict[str, float]], None] | None = None,
     *,
-    jit: bool = False,
+    jit: bool | str = "auto",
 ) -> Solution:
     """Transcribe, solve with Ipopt, re-simulate; a :class:`Solution` in physical units.
 
@@ -454,8 +458,9 @@ def solve(
             or a callable receiving a dict (iteration, objective, constraint_violation,
             elapsed_s) as often.
         jit: compile the element Functions with the system C compiler (see
-            :func:`ocp.collocation.transcribe`): a few seconds more to build, several
-            times less time in function evaluations.
+            :func:`ocp.collocation.transcribe`): 1-2 s more to build, about 6 times less
+            time in function evaluations. "auto" (default) compiles from
+            JIT_AUTO_ELEMENTS collocation elements on, where it pays for itself.
 
     The stats dict holds return_status (Ipopt's), success, interrupted, hint (one
     sentence, "" on success), iterations, objective, wall_time_s, build_time_s,
@@ -476,8 +481,10 @@ def solve(
     _check_ipopt_options(ipopt)
     if progress is not None and not isinstance(progress, bool) and not callable(progress):
         raise ValueError(f"progress must be None, a bool or a callable, got {progress!r}")
+    if isinstance(jit, str) and jit == "auto":
+        jit = grid.n_elements >= JIT_AUTO_ELEMENTS
     if not isinstance(jit, (bool, np.bool_)):
-        raise ValueError(f"jit must be a bool, got {jit!r}")
+        raise ValueError(f"jit must be a bool or 'auto', got {jit!r}")
     t_build = time.perf_counter()
     tr = transcribe(problem, grid, jit=jit)
     _check_transcribed_path(tr)

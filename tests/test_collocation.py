@@ -3,6 +3,7 @@ the NLP, and the collocation defect recomputed through a second code path."""
 
 from __future__ import annotations
 
+import logging
 import math
 
 import casadi as ca
@@ -10,10 +11,11 @@ import numpy as np
 import pytest
 
 from models.params import SwimmerParams
+import ocp.collocation as colloc
 from ocp.collocation import Grid, transcribe
 from ocp.paths import Line, SpeedProfile
 from ocp.problem import Problem
-from ocp.solver import IpoptOptions, solve
+from ocp.solver import IpoptOptions, rest_guess, solve
 
 ALPHA0 = math.pi / 4
 LINE_SPEED_ELL_PER_TAU = 0.002
@@ -118,3 +120,39 @@ def test_point_to_point_small_move(paper_params: SwimmerParams) -> None:
     assert np.linalg.norm(sol.Z[-1, :2] - np.array(target)) / sc.length_um <= IpoptOptions().constr_viol_tol
     assert sol.stats["resim_error_ell"] <= 1e-3
     assert sol.energy_mT2_s > 0
+
+
+# ---- jit: compiled element Functions against the interpreted ones ---------------------
+JIT_RTOL = 1e-12
+"""The generated C performs the interpreter's operations in the same order (measured: 0.0
+difference); 1e-12 relative leaves room for floating-point contraction by the compiler."""
+
+
+def test_jit_derivatives_match_interpreter(paper_params) -> None:
+    prob = line_problem(paper_params, mode="tube", eps_um=0.05 * paper_params.scales.length_um)
+    g = Grid(N=4, degree=2, elements=2)
+    tr0, tr1 = transcribe(prob, g), transcribe(prob, g, jit=True)
+    rng = np.random.default_rng(0)
+    x = rest_guess(tr0) + 1e-2 * rng.standard_normal(tr0.layout.n_w)
+    lam = rng.standard_normal(tr0.lbg.size)
+    for k, args in [("jac_g", (x, [])), ("hess_lag", (x, [], 0.7, lam))]:
+        a, b = tr0.derivatives[k](*args), tr1.derivatives[k](*args)
+        a, b = (a if isinstance(a, tuple) else (a,)), (b if isinstance(b, tuple) else (b,))
+        for u, w in zip(a, b):
+            np.testing.assert_allclose(np.asarray(w), np.asarray(u), rtol=JIT_RTOL, atol=0)
+
+
+def test_jit_without_compiler_falls_back(paper_params, monkeypatch, caplog) -> None:
+    monkeypatch.setattr(colloc, "JIT_COMPILER", "no-such-compiler-xyz")
+    with caplog.at_level(logging.WARNING, logger="ocp.collocation"):
+        tr = transcribe(line_problem(paper_params), Grid(N=2, degree=2, elements=1), jit=True)
+    assert tr.element_functions["H"].is_a("SXFunction")
+    assert any("no C compiler" in r.getMessage() for r in caplog.records)
+
+
+def test_jit_compile_failure_falls_back(paper_params, monkeypatch, caplog) -> None:
+    monkeypatch.setattr(colloc, "JIT_FLAGS", ("-this-flag-does-not-exist",))
+    with caplog.at_level(logging.WARNING, logger="ocp.collocation"):
+        tr = transcribe(line_problem(paper_params), Grid(N=2, degree=2, elements=1), jit=True)
+    assert tr.element_functions["H"].is_a("SXFunction")
+    assert any("compiling failed" in r.getMessage() for r in caplog.records)

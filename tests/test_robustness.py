@@ -573,11 +573,10 @@ def test_fuzz_grid(N: Any, degree: Any, scheme: Any, elements: Any, grading: flo
     assert np.all(np.diff(g.mesh(1.0)) > 0)
 
 
-@pytest.mark.xfail(strict=True, raises=TypeError, reason="Grid(grading=None) raises TypeError, not ValueError "
-                   "(ocp/collocation.py: its owner's fix pending); strict: this fails once fixed")
-def test_grid_grading_none_is_a_value_error() -> None:
+@pytest.mark.parametrize("grading", [None, "4", True])
+def test_grid_grading_of_wrong_type_is_a_value_error(grading: object) -> None:
     with pytest.raises(ValueError, match="grading"):
-        Grid(grading=None)  # type: ignore[arg-type]
+        Grid(grading=grading)  # type: ignore[arg-type]
 
 
 @settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
