@@ -25,7 +25,8 @@ clean:
 
 results: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m scenarios solve all --out results --quiet
-	MPLBACKEND=Agg $(PY) -m scenarios compare $(DEFAULT_SCENARIO) --out results --quiet
+	MPLBACKEND=Agg $(PY) -m scenarios compare line --out results --quiet
+	MPLBACKEND=Agg $(PY) -m scenarios compare circle --out results --quiet
 	MPLBACKEND=Agg $(PY) -m scenarios controllability --out results --quiet
 	$(PY) -m scenarios readme --out results
 
