@@ -22,6 +22,8 @@ def results_table(out_root: FsPath) -> str:
     ]
     for summary_path in sorted(out_root.glob("*/summary.json")):
         s = json.loads(summary_path.read_text(encoding="utf-8"))
+        if "methods" not in s:  # not a scenario run (e.g. controllability/)
+            continue
         ex = s.get("methods", {}).get("explicit", {})
         oc = s.get("methods", {}).get("ocp", {})
         rows.append(
@@ -46,6 +48,11 @@ def write_results_readme(out_root: FsPath) -> FsPath:
         "with CVODES; min D in units D₀ = (M₁/(ηℓ²))². The explicit method stops where exact tracking "
         "breaks down (alignment D → 0, folding |α| → π, or a field bound).\n\n"
         + results_table(out_root)
+        + "\nAlso here: `controllability/` (`python -m scenarios controllability`: Kalman test, "
+        "minimum-energy steering of the linearisation, its check on the nonlinear model), "
+        "`line/compare/` and `circle/compare/` (`python -m scenarios compare NAME`: exact tracking "
+        "against the optimal-control modes and the energy against the tube radius), and "
+        "`benchmark.json`, written by `make bench`.\n"
     )
     path = out_root / "README.md"
     atomic_write_text(path, text)

@@ -304,7 +304,8 @@ def solve_scenario(
 
 def compare_scenario(sc: Scenario, out_root: FsPath, progress: bool = True, log: Any = print) -> dict[str, Any]:
     """Exact tracking against the optimal control in its modes, and the Pareto sweep of
-    energy against ε (tube mode); writes ``OUT/NAME/compare/``.
+    energy against ε (tube mode, ε increasing, each tube warm-started from the optimum of
+    the previous one, which is feasible for it); writes ``OUT/NAME/compare/``.
 
     Every run's problem is validated before any work. Ctrl-C stops the sweep: the rows
     computed so far are saved with ``"status": "interrupted"`` (no figures) and the
@@ -315,7 +316,7 @@ def compare_scenario(sc: Scenario, out_root: FsPath, progress: bool = True, log:
         ("exact", base.with_overrides(mode="exact")),
         ("penalty", base.with_overrides(mode="penalty")),
     ]
-    eps_list = list(sc.compare_eps_um)
+    eps_list = sorted(sc.compare_eps_um)
     runs += [(f"tube eps={e:g}", base.with_overrides(mode="tube", eps_um=e)) for e in eps_list]
     problems = {label: sc.problem(settings) for label, settings in runs}  # bad input: before any work
     rows: dict[str, dict[str, Any]] = {}
@@ -327,11 +328,18 @@ def compare_scenario(sc: Scenario, out_root: FsPath, progress: bool = True, log:
         ex = _tag(track(sc.params, sc.path, sc.T_s, theta0_rad=sc.theta0_rad, options=sc.explicit), sc)
         ex.stats.setdefault("wall_time_s", time.perf_counter() - t0)
         rows["explicit"] = method_summary(ex)
+        previous_tube: Solution | None = None
         for label, settings in progress_bar(runs, len(runs), f"[{sc.name}] compare", enabled=progress):
             init: Any = ex if settings.init == "explicit" else settings.init
+            if label.startswith("tube") and previous_tube is not None:
+                # continuation in ε: the optimum of the next smaller tube is feasible here
+                init = previous_tube
             sol = _tag(solve(problems[label], settings.grid, init=init, ipopt=sc.ipopt(settings)), sc)
             sols[label] = sol
             rows[label] = method_summary(sol)
+            rows[label]["init"] = sol.stats.get("init")
+            if label.startswith("tube") and sol.status in SUCCESS_STATUSES:
+                previous_tube = sol
             if sol.status == INTERRUPTED_STATUS:
                 interrupted = True
                 break
