@@ -39,7 +39,7 @@ def main() -> None:
     print(f"  D at rest (0, alpha0)                 = {float(model.D(p.rest_angles_rad)):.4f} D0")
     print(f"  check det M < 0 on the grid           : max det = {np.linalg.det(Ms).max():.3e}  "
           f"{'ok' if np.all(np.linalg.det(Ms) < 0) else 'FAILED'}")
-    print(f"  check D = 0 only at (0, 0)            : D(0,0) = {float(model.D([0, 0])):.1e}, "
+    print(f"  check D = 0 only at (0, 0)            : D(0,0) = {abs(float(model.D([0, 0]))):.1e}, "
           f"min D with |alpha| > 0.5 = {D[away].min():.3e} (near the folded shapes, |alpha_i| -> pi)")
     print(f"  check Pi2 rank at alpha0 = {p.rest_angles_rad[1]:.3f}       : {lin.pi2_rank} "
           f"(singular values {lin.pi2_singular_values[0]:.3f}, {lin.pi2_singular_values[1]:.3f})")
