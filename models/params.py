@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from models.units import Scales, scales_from_table_units
+from models.validation import real_number
 
 # The paper's Table (Section IV), in the Table's units.
 TABLE_LENGTH_UM: float = 10.0
@@ -29,25 +30,12 @@ class AlignedRestWarning(UserWarning):
     """All rest angles are zero: the linearised swimmer is not Π₂-controllable."""
 
 
-def _check_finite(name: str, value: Any) -> float:
-    """``value`` as a finite float, or a ValueError naming ``name`` and the value."""
-    if isinstance(value, bool) or isinstance(value, str):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    try:
-        fv = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if not math.isfinite(fv):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return fv
-
-
 def _as_float_tuple(name: str, value: Any) -> tuple[float, ...]:
     try:
         items = tuple(value)
     except TypeError:
         raise ValueError(f"{name} must be a sequence of numbers, got {value!r}") from None
-    return tuple(_check_finite(f"{name}[{i}]", v) for i, v in enumerate(items))
+    return tuple(real_number(f"{name}[{i}]", v) for i, v in enumerate(items))
 
 
 @dataclass(frozen=True)
@@ -73,7 +61,7 @@ class SwimmerParams:
 
     def __post_init__(self) -> None:
         for name in ("length_um", "eta_N_s_per_m2", "xi_N_s_per_m2"):
-            value = _check_finite(name, getattr(self, name))
+            value = real_number(name, getattr(self, name))
             if value <= 0:
                 raise ValueError(f"{name} must be positive, got {value!r}")
             object.__setattr__(self, name, value)
@@ -117,7 +105,7 @@ class SwimmerParams:
     @classmethod
     def paper(cls, alpha0: float = DEFAULT_ALPHA0_RAD) -> "SwimmerParams":
         """The paper's Table values with rest angles (0, α0) (α0 in rad)."""
-        a0 = _check_finite("alpha0", alpha0)
+        a0 = real_number("alpha0", alpha0)
         if not -math.pi < a0 < math.pi:
             raise ValueError(f"alpha0 must lie in (-pi, pi), got {alpha0!r}")
         return cls(rest_angles_rad=(0.0, a0))

@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from models.params import SwimmerParams
-from models.swimmer import SwimmerModel, build_model
+from models.swimmer import SwimmerModel, as_model
 
 Frame = Literal["body", "lab"]
 FieldKind = Literal["pwc", "pwl"]
@@ -213,7 +213,7 @@ def simulate(
     Returns:
         SimulationResult with t in s and Z in μm and rad.
     """
-    model = params if isinstance(params, SwimmerModel) else build_model(params)
+    model = as_model(params, "params")
     sc = model.params.scales
     z0 = np.asarray(Z0, dtype=float).ravel().copy()
     if z0.shape == (model.nx,):

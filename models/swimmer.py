@@ -251,6 +251,16 @@ def build_model(params: SwimmerParams) -> SwimmerModel:
     return SwimmerModel(params, M_fun, Y_fun, F_fun, D_fun, dyn, dyn_lab, res, to_lab)
 
 
+def as_model(swimmer: "SwimmerParams | SwimmerModel", name: str = "swimmer") -> SwimmerModel:
+    """The model of ``swimmer``: built from parameters, or passed through if already built;
+    anything else is a ValueError naming the argument ``name``."""
+    if isinstance(swimmer, SwimmerModel):
+        return swimmer
+    if isinstance(swimmer, SwimmerParams):
+        return build_model(swimmer)
+    raise ValueError(f"{name} must be SwimmerParams or SwimmerModel, got {type(swimmer).__name__}")
+
+
 class Swimmer:
     """Numpy-facing view of :class:`SwimmerModel` in physical units.
 

@@ -30,7 +30,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from models.params import SwimmerParams
-from models.swimmer import SwimmerModel, build_model
+from models.swimmer import SwimmerModel, as_model
+from models.validation import real_number
 from ocp.paths import Path, PathFunctions
 from ocp.solution import D_along, Solution
 
@@ -42,15 +43,6 @@ START_TOLERANCE_ELL: float = 1e-9
 """Largest distance (in ℓ) between a given Z0's (x, y) and the path's start."""
 
 _EVENT_NAMES: tuple[str, ...] = ("alignment", "field_bound", "folding")
-
-
-def _real(name: str, value: Any) -> float:
-    if isinstance(value, (bool, str)):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
 
 
 @dataclass(frozen=True)
@@ -78,23 +70,23 @@ class ExplicitOptions:
     method: str = "Radau"
 
     def __post_init__(self) -> None:
-        d_min = _real("D_min", self.D_min)
+        d_min = real_number("D_min", self.D_min, allow_inf=True)
         if not (math.isfinite(d_min) and d_min > 0):
             raise ValueError(f"D_min must be positive and finite, got {self.D_min!r}")
-        h_max = _real("H_max_mT", self.H_max_mT)
+        h_max = real_number("H_max_mT", self.H_max_mT, allow_inf=True)
         if math.isnan(h_max) or h_max <= 0:
             raise ValueError(f"H_max_mT must be positive, got {self.H_max_mT!r}")
-        a_lim = _real("alpha_limit_rad", self.alpha_limit_rad)
+        a_lim = real_number("alpha_limit_rad", self.alpha_limit_rad, allow_inf=True)
         if not 0 < a_lim <= math.pi:
             raise ValueError(f"alpha_limit_rad must lie in (0, pi], got {self.alpha_limit_rad!r}")
         for name in ("rtol", "atol"):
-            v = _real(name, getattr(self, name))
+            v = real_number(name, getattr(self, name), allow_inf=True)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be positive and finite, got {getattr(self, name)!r}")
             object.__setattr__(self, name, v)
         if isinstance(self.n_out, bool) or not isinstance(self.n_out, (int, np.integer)) or self.n_out < 2:
             raise ValueError(f"n_out must be an integer >= 2, got {self.n_out!r}")
-        max_step = _real("max_step_tau", self.max_step_tau)
+        max_step = real_number("max_step_tau", self.max_step_tau, allow_inf=True)
         if math.isnan(max_step) or max_step <= 0:
             raise ValueError(f"max_step_tau must be positive (inf for no limit), got {self.max_step_tau!r}")
         if self.method not in METHODS:
@@ -149,20 +141,12 @@ def _closed_loop(model: SwimmerModel, pf: PathFunctions, alpha_limit: float) -> 
     return _ClosedLoop(rhs_events, jac, Hf)
 
 
-def _as_model(params_or_model: SwimmerParams | SwimmerModel) -> SwimmerModel:
-    if isinstance(params_or_model, SwimmerModel):
-        return params_or_model
-    if isinstance(params_or_model, SwimmerParams):
-        return build_model(params_or_model)
-    raise ValueError(f"params_or_model must be SwimmerParams or SwimmerModel, got {params_or_model!r}")
-
-
 def _initial_state(model: SwimmerModel, path: Path, theta0_rad: float, Z0: Any) -> np.ndarray:
     """Nondimensional Z0 on the path's start (rest shape unless Z0 is given)."""
     sc = model.params.scales
     start_um = path.start()
     if Z0 is None:
-        z = np.array(model.params.rest_state(start_um[0], start_um[1], _real("theta0_rad", theta0_rad)), dtype=float)
+        z = np.array(model.params.rest_state(start_um[0], start_um[1], real_number("theta0_rad", theta0_rad)), dtype=float)
         if not math.isfinite(z[2]):
             raise ValueError(f"theta0_rad must be finite, got {theta0_rad!r}")
     else:
@@ -206,12 +190,12 @@ def track(
         times spread over [0, t_stop]; ``status`` is one of :data:`STATUSES`.
         ``energy_mT2_s`` is ∫|H|² dt from the integrated quadrature state.
     """
-    model = _as_model(params_or_model)
+    model = as_model(params_or_model, "params_or_model")
     if not isinstance(path, Path):
         raise ValueError(f"path must be a Path, got {path!r}")
     if not isinstance(options, ExplicitOptions):
         raise ValueError(f"options must be ExplicitOptions, got {options!r}")
-    T = _real("T_s", T_s)
+    T = real_number("T_s", T_s)
     if not (math.isfinite(T) and T > 0):
         raise ValueError(f"T_s must be positive and finite, got {T_s!r}")
     path.check_finite(T)

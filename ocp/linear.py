@@ -53,7 +53,7 @@ import scipy.linalg
 from models.linearize import KALMAN_RANK_RTOL, kalman_matrix, linearise, pi2_rank
 from models.params import AlignedRestWarning, SwimmerParams
 from models.simulate import simulate_nd
-from models.swimmer import SwimmerModel, build_model
+from models.swimmer import SwimmerModel, as_model, build_model
 from ocp.solution import D_along, Solution
 
 SOLVER: str = "CLARABEL"
@@ -92,17 +92,9 @@ class LinearSystem:
         return int(self.A.shape[0])
 
 
-def _model(swimmer: SwimmerParams | SwimmerModel) -> SwimmerModel:
-    if isinstance(swimmer, SwimmerModel):
-        return swimmer
-    if isinstance(swimmer, SwimmerParams):
-        return build_model(swimmer)
-    raise ValueError(f"swimmer must be SwimmerParams or SwimmerModel, got {type(swimmer).__name__}")
-
-
 def linear_system(swimmer: SwimmerParams | SwimmerModel) -> LinearSystem:
     """A, B and the Π₂ Kalman rank at the equilibrium O, from :func:`models.linearize.linearise`."""
-    model = _model(swimmer)
+    model = as_model(swimmer)
     lin = linearise(model)
     return LinearSystem(model.params, lin.A, lin.B, lin.pi2_rank, lin.pi2_singular_values)
 
@@ -575,7 +567,7 @@ def error_sweep(
     N: int,
 ) -> ErrorSweep:
     """Steer to δp = m·direction for each magnitude m (μm), re-simulate, fit the log-log slope."""
-    model = _model(swimmer)
+    model = as_model(swimmer)
     lin = linear_system(model)
     d = _check_target(direction)
     d = d / np.linalg.norm(d)
@@ -608,7 +600,7 @@ def linear_warm_start(
     times; H (mT, body frame) has N+1 rows, the last repeating the final interval's value
     (it is not applied). ``stats`` holds the linear prediction and the nonlinear miss.
     """
-    model = _model(swimmer)
+    model = as_model(swimmer)
     st = steer_min_energy(linear_system(model), target_um, T_s, N, Hmax_mT)
     if not st.success:
         raise ValueError(f"no linear warm start for target_um={tuple(float(v) for v in st.target_um)}: {st.message}")

@@ -26,37 +26,12 @@ import casadi as ca
 import numpy as np
 
 from models.units import Scales
+from models.validation import nonnegative_number, positive_number, real_number
 
 SPEED_PROFILE_KINDS: tuple[str, ...] = ("uniform", "smoothstep", "ramp")
 """Time maps offered by :class:`SpeedProfile`."""
 FINITE_CHECK_POINTS: int = 257
 """Times on [0, T] at which :meth:`Path.check_finite` evaluates position and velocity."""
-
-
-def _finite(name: str, value: Any) -> float:
-    if isinstance(value, (bool, str)):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return v
-
-
-def _positive(name: str, value: Any) -> float:
-    v = _finite(name, value)
-    if v <= 0:
-        raise ValueError(f"{name} must be positive, got {value!r}")
-    return v
-
-
-def _nonnegative(name: str, value: Any) -> float:
-    v = _finite(name, value)
-    if v < 0:
-        raise ValueError(f"{name} must be non-negative, got {value!r}")
-    return v
 
 
 def _point(name: str, value: Any) -> tuple[float, float]:
@@ -66,7 +41,7 @@ def _point(name: str, value: Any) -> tuple[float, float]:
         raise ValueError(f"{name} must be a pair (x, y) in μm, got {value!r}") from None
     if len(items) != 2:
         raise ValueError(f"{name} must be a pair (x, y) in μm, got {value!r}")
-    return (_finite(f"{name}[0]", items[0]), _finite(f"{name}[1]", items[1]))
+    return (real_number(f"{name}[0]", items[0]), real_number(f"{name}[1]", items[1]))
 
 
 def _bool(name: str, value: Any) -> bool:
@@ -131,7 +106,7 @@ class Path(ABC):
 
     def check_finite(self, T_s: float, n: int = FINITE_CHECK_POINTS) -> None:
         """ValueError unless position and velocity are finite at ``n`` times on [0, T_s] (s)."""
-        t = np.linspace(0.0, _positive("T_s", T_s), int(n))
+        t = np.linspace(0.0, positive_number("T_s", T_s), int(n))
         p, v = self.sample(t), self.velocity(t)
         bad = ~(np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(v), axis=1))
         if np.any(bad):
@@ -168,7 +143,7 @@ class Path(ABC):
 
     def length(self, T_s: float, n: int = 2001) -> float:
         """Arc length (μm) over [0, T_s], by the trapezoidal rule on n points."""
-        t = np.linspace(0.0, _nonnegative("T_s", T_s), int(n))
+        t = np.linspace(0.0, nonnegative_number("T_s", T_s), int(n))
         speed = np.linalg.norm(self.velocity(t), axis=1)
         return float(np.sum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t)))
 
@@ -183,8 +158,8 @@ class Line(Path):
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "start_um", _point("start_um", self.start_um))
-        object.__setattr__(self, "direction_rad", _finite("direction_rad", self.direction_rad))
-        object.__setattr__(self, "speed_um_per_s", _positive("speed_um_per_s", self.speed_um_per_s))
+        object.__setattr__(self, "direction_rad", real_number("direction_rad", self.direction_rad))
+        object.__setattr__(self, "speed_um_per_s", positive_number("speed_um_per_s", self.speed_um_per_s))
 
     def position(self, t: ca.SX | float) -> ca.SX:
         d = self.speed_um_per_s * t
@@ -210,10 +185,10 @@ class Circle(Path):
     counterclockwise: bool = True
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "radius_um", _positive("radius_um", self.radius_um))
-        object.__setattr__(self, "period_s", _positive("period_s", self.period_s))
+        object.__setattr__(self, "radius_um", positive_number("radius_um", self.radius_um))
+        object.__setattr__(self, "period_s", positive_number("period_s", self.period_s))
         object.__setattr__(self, "start_um", _point("start_um", self.start_um))
-        object.__setattr__(self, "heading_rad", _finite("heading_rad", self.heading_rad))
+        object.__setattr__(self, "heading_rad", real_number("heading_rad", self.heading_rad))
         object.__setattr__(self, "counterclockwise", _bool("counterclockwise", self.counterclockwise))
 
     def position(self, t: ca.SX | float) -> ca.SX:
@@ -246,11 +221,11 @@ class Wavy(Path):
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "start_um", _point("start_um", self.start_um))
-        object.__setattr__(self, "direction_rad", _finite("direction_rad", self.direction_rad))
-        object.__setattr__(self, "speed_um_per_s", _positive("speed_um_per_s", self.speed_um_per_s))
-        object.__setattr__(self, "amplitude_um", _nonnegative("amplitude_um", self.amplitude_um))
-        object.__setattr__(self, "wavelength_um", _positive("wavelength_um", self.wavelength_um))
-        object.__setattr__(self, "phase_rad", _finite("phase_rad", self.phase_rad))
+        object.__setattr__(self, "direction_rad", real_number("direction_rad", self.direction_rad))
+        object.__setattr__(self, "speed_um_per_s", positive_number("speed_um_per_s", self.speed_um_per_s))
+        object.__setattr__(self, "amplitude_um", nonnegative_number("amplitude_um", self.amplitude_um))
+        object.__setattr__(self, "wavelength_um", positive_number("wavelength_um", self.wavelength_um))
+        object.__setattr__(self, "phase_rad", real_number("phase_rad", self.phase_rad))
 
     def position(self, t: ca.SX | float) -> ca.SX:
         s = self.speed_um_per_s * t
@@ -260,7 +235,7 @@ class Wavy(Path):
 
     def global_line(self, T_s: float) -> np.ndarray:
         """End points (2, 2) in μm of the global direction over [0, T_s] (for figures)."""
-        d = self.speed_um_per_s * _nonnegative("T_s", T_s)
+        d = self.speed_um_per_s * nonnegative_number("T_s", T_s)
         e = np.array([math.cos(self.direction_rad), math.sin(self.direction_rad)])
         p0 = np.asarray(self.start_um)
         return np.vstack([p0, p0 + d * e])
@@ -317,9 +292,9 @@ class Spline(Path):
         if len(pts) < 2:
             raise ValueError(f"waypoints_um must hold at least 2 points, got {len(pts)}")
         object.__setattr__(self, "waypoints_um", pts)
-        object.__setattr__(self, "duration_s", _positive("duration_s", self.duration_s))
+        object.__setattr__(self, "duration_s", positive_number("duration_s", self.duration_s))
         try:
-            times = tuple(_finite(f"times_s[{i}]", v) for i, v in enumerate(tuple(self.times_s)))
+            times = tuple(real_number(f"times_s[{i}]", v) for i, v in enumerate(tuple(self.times_s)))
         except TypeError:
             raise ValueError(f"times_s must be a sequence of times in s, got {self.times_s!r}") from None
         if times:
@@ -387,9 +362,9 @@ class SpeedProfile(Path):
             raise ValueError(f"path must be a Path, got {self.path!r}")
         if self.kind not in SPEED_PROFILE_KINDS:
             raise ValueError(f"kind must be one of {SPEED_PROFILE_KINDS}, got {self.kind!r}")
-        object.__setattr__(self, "duration_s", _positive("duration_s", self.duration_s))
-        object.__setattr__(self, "ramp_s", _positive("ramp_s", self.ramp_s))
-        object.__setattr__(self, "rate", _positive("rate", self.rate))
+        object.__setattr__(self, "duration_s", positive_number("duration_s", self.duration_s))
+        object.__setattr__(self, "ramp_s", positive_number("ramp_s", self.ramp_s))
+        object.__setattr__(self, "rate", positive_number("rate", self.rate))
 
     def clock(self, t: ca.SX | float) -> ca.SX:
         """s(t) in s."""

@@ -29,6 +29,7 @@ import numpy as np
 
 from models.params import SwimmerParams
 from models.swimmer import SwimmerModel, build_model
+from models.validation import real_number
 from ocp.paths import Path
 
 Mode = Literal["exact", "tube", "penalty", "point"]
@@ -42,18 +43,6 @@ D_SEARCH_POINTS: int = 161
 """Grid points per joint angle when searching the largest reachable D (validation only)."""
 START_ON_PATH_TOL_UM: float = 1e-6
 """How far (μm) Z0's tracked point may sit from p_ref(0) in exact mode."""
-
-
-def _real(name: str, value: object) -> float:
-    if isinstance(value, (bool, str)):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return v
 
 
 @dataclass(frozen=True)
@@ -96,7 +85,7 @@ class Problem:
             raise ValueError(f"params must be a SwimmerParams, got {type(self.params).__name__}")
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
-        T = _real("T_s", self.T_s)
+        T = real_number("T_s", self.T_s)
         if T <= 0:
             raise ValueError(f"T_s must be positive, got {self.T_s!r}")
         object.__setattr__(self, "T_s", T)
@@ -109,11 +98,11 @@ class Problem:
         if self.mode == "tube":
             if self.eps_um is None:
                 raise ValueError("eps_um is required in tube mode, got None")
-            eps = _real("eps_um", self.eps_um)
+            eps = real_number("eps_um", self.eps_um)
             if eps <= 0:
                 raise ValueError(f"eps_um must be positive, got {self.eps_um!r}")
             object.__setattr__(self, "eps_um", eps)
-        w = _real("weight", self.weight)
+        w = real_number("weight", self.weight)
         if w < 0 or (self.mode == "penalty" and w == 0):
             raise ValueError(f"weight must be positive in penalty mode (≥ 0 otherwise), got {self.weight!r}")
         object.__setattr__(self, "weight", w)
@@ -124,24 +113,24 @@ class Problem:
                 tx, ty = self.target_um
             except (TypeError, ValueError):
                 raise ValueError(f"target_um must be an (x, y) pair in μm, got {self.target_um!r}") from None
-            object.__setattr__(self, "target_um", (_real("target_um[0]", tx), _real("target_um[1]", ty)))
-        margin = _real("alpha_margin_rad", self.alpha_margin_rad)
+            object.__setattr__(self, "target_um", (real_number("target_um[0]", tx), real_number("target_um[1]", ty)))
+        margin = real_number("alpha_margin_rad", self.alpha_margin_rad)
         if not 0 < margin < math.pi:
             raise ValueError(f"alpha_margin_rad must lie in (0, pi), got {self.alpha_margin_rad!r}")
         object.__setattr__(self, "alpha_margin_rad", margin)
-        delta = _real("delta", self.delta)
+        delta = real_number("delta", self.delta)
         if delta < 0:
             raise ValueError(f"delta must be non-negative, got {self.delta!r}")
         object.__setattr__(self, "delta", delta)
         if self.hmax_mT is not None:
-            hmax = _real("hmax_mT", self.hmax_mT)
+            hmax = real_number("hmax_mT", self.hmax_mT)
             if hmax <= 0:
                 raise ValueError(f"hmax_mT must be positive, got {self.hmax_mT!r}")
             object.__setattr__(self, "hmax_mT", hmax)
         if not isinstance(self.rest_at_end, (bool, np.bool_)):
             raise ValueError(f"rest_at_end must be a bool, got {self.rest_at_end!r}")
         if self.theta0_rad is not None:
-            object.__setattr__(self, "theta0_rad", _real("theta0_rad", self.theta0_rad))
+            object.__setattr__(self, "theta0_rad", real_number("theta0_rad", self.theta0_rad))
         self._check_initial_state()
         d_max = self.max_reachable_D
         if delta > d_max:
@@ -162,7 +151,7 @@ class Problem:
         if self.Z0 is None:
             return
         try:
-            z = tuple(_real(f"Z0[{i}]", v) for i, v in enumerate(self.Z0))
+            z = tuple(real_number(f"Z0[{i}]", v) for i, v in enumerate(self.Z0))
         except TypeError:
             raise ValueError(f"Z0 must be a sequence of {n} numbers, got {self.Z0!r}") from None
         if len(z) != n:
