@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import inspect
 import math
 import os
 import platform
@@ -162,17 +161,13 @@ def _grid_dict(grid: Grid) -> dict[str, Any]:
     return {"N": grid.N, "degree": grid.degree, "scheme": grid.scheme, "elements": grid.elements, "grading": grid.grading}
 
 
-def _solve_has_jit() -> bool:
-    return "jit" in inspect.signature(solve).parameters
-
-
 def _product_row(problem: Problem, grid: Grid, ipopt: IpoptOptions, init: str = "rest", case: str = "benchmark", jit: bool = False) -> tuple[dict[str, Any], Solution | None]:
     """One product solve through the public ``ocp.solver.solve``, as a table row."""
     label = _grid_label(grid) + (" + jit" if jit else "")
     row: dict[str, Any] = {"method": "product", "case": case, "grid_label": label, "grid": _grid_dict(grid), "init": init, "jit": jit}
     t0, c0 = time.perf_counter(), time.process_time()
     try:
-        sol = solve(problem, grid, init=init, ipopt=ipopt, **({"jit": True} if jit else {}))
+        sol = solve(problem, grid, init=init, ipopt=ipopt, jit=bool(jit))
     except Exception as exc:  # a benchmark records failures instead of stopping
         row.update({"status": f"error: {type(exc).__name__}: {exc}", "success": False})
         return row, None
@@ -264,9 +259,8 @@ def run_scaling(cfg: RunConfig, bench: BenchmarkProblem, ipopt: IpoptOptions, lo
     JIT (one run each)."""
     problem = bench.problem()
     rows: list[dict[str, Any]] = []
-    jit_ok = _solve_has_jit()
     plan = [(N, 1, False) for N in cfg.scaling_N] + [(N, None, False) for N in cfg.default_grid_N]
-    plan += [(N, 1, True) for N in cfg.jit_N if jit_ok]
+    plan += [(N, 1, True) for N in cfg.jit_N]
     for N, el, jit in plan:
         grid = bench.grid(N, el)
         row, _ = _product_row(problem, grid, ipopt, jit=jit)
@@ -306,7 +300,7 @@ def run_side_by_side(
     Returns (textbook rows, product rows, comparison rows)."""
     opts = replace(ipopt, max_iter=cfg.textbook_max_iter).nlpsol_options()["ipopt"]
     problem = bench.problem()
-    variants: list[tuple[int | None, bool]] = [(1, False), (None, False)] + ([(1, True)] if cfg.side_by_side_jit and _solve_has_jit() else [])
+    variants: list[tuple[int | None, bool]] = [(1, False), (None, False)] + ([(1, True)] if cfg.side_by_side_jit else [])
     t_rows, p_rows, comparison = [], [], []
     for N in cfg.textbook_N:
         runs_p: dict[tuple[int | None, bool], list[dict[str, Any]]] = {v: [] for v in variants}

@@ -120,9 +120,9 @@ class BenchmarkProblem:
     def grid(self, N: int, elements: int | None = 1) -> Grid:
         """The product's grid: ``elements=1`` is the benchmark's own discretisation (one
         collocation polynomial per control interval, as in the textbook reference);
-        ``elements=None`` keeps the product's default elements and grading."""
+        ``elements=None`` is the product's default grid (its degree, elements and grading)."""
         if elements is None:
-            return Grid(N=N, degree=self.degree, scheme=self.scheme)
+            return Grid(N=N)
         return Grid(N=N, degree=self.degree, scheme=self.scheme, elements=elements)
 
 
