@@ -7,7 +7,7 @@ import warnings
 
 import numpy as np
 
-from models.linearize import jacobians, kalman_minor_SI, linearise, paper_kalman_minor_SI
+from models.linearize import kalman_minor_SI, linearise, paper_kalman_minor_SI
 from models.params import AlignedRestWarning, SwimmerParams
 from models.swimmer import build_model
 
@@ -22,12 +22,11 @@ def main() -> None:
     a = np.linspace(-math.pi, math.pi, CHECK_GRID)[1:-1]
     A1, A2 = np.meshgrid(a, a, indexing="ij")
     pts = np.vstack([A1.ravel(), A2.ravel()])
-    Ms = np.array(model.M.map(pts.shape[1])(pts)).reshape(5, -1, 5).transpose(1, 0, 2)
+    Ms = np.array(model.M.map(pts.shape[1])(pts)).reshape(model.nx, -1, model.nx).transpose(1, 0, 2)
     D = np.array(model.D.map(pts.shape[1])(pts)).ravel()
     away = np.hypot(pts[0], pts[1]) > 0.5
     lin = linearise(model)
-    A, _ = jacobians(model)
-    relax = np.sort(1.0 / np.abs(np.linalg.eigvals(A[3:, 3:]).real))
+    relax = np.sort(1.0 / np.abs(np.linalg.eigvals(lin.A[3:, 3:]).real))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AlignedRestWarning)
         lin0 = linearise(build_model(SwimmerParams.paper(0.0)))

@@ -42,7 +42,6 @@ METHODS: tuple[str, ...] = ("Radau", "BDF")
 START_TOLERANCE_ELL: float = 1e-9
 """Largest distance (in ℓ) between a given Z0's (x, y) and the path's start."""
 
-_EVENT_NAMES: tuple[str, ...] = ("alignment", "field_bound", "folding")
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, fields
+from functools import cached_property
 from types import MappingProxyType
 from typing import Any, Mapping
 
@@ -99,7 +100,9 @@ class Path(ABC):
             raise ValueError(f"{name}.position must return 2 components, got {p.shape}")
         return ca.SX(p)
 
+    @cached_property
     def _position_function(self) -> ca.Function:
+        """(p, p') in μm and μm/s of t in s, built once per path (sample and velocity use it)."""
         ts = ca.SX.sym("t")
         p = self._symbolic_position(ts)
         return ca.Function("p", [ts], [p, ca.jacobian(p, ts)])
@@ -126,7 +129,7 @@ class Path(ABC):
 
     def _eval(self, t_s: np.ndarray, which: int) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t_s, dtype=float)).ravel()
-        f = self._position_function()
+        f = self._position_function
         return np.array(f.map(t.size)(t.reshape(1, -1))[which]).T
 
     def sample(self, t_s: np.ndarray) -> np.ndarray:

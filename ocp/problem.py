@@ -132,18 +132,19 @@ class Problem:
         if self.theta0_rad is not None:
             object.__setattr__(self, "theta0_rad", real_number("theta0_rad", self.theta0_rad))
         self._check_initial_state()
-        d_max = self.max_reachable_D
-        if delta > d_max:
-            raise ValueError(
-                f"delta={delta!r} is above the largest D reachable with |alpha_i| <= pi - "
-                f"{margin:g}: {d_max:.6g} (units D0)"
-            )
         self.validate_start()
         alpha0 = self.initial_state[3:]
         if np.any(np.abs(alpha0) > math.pi - margin):
             raise ValueError(f"Z0 shape angles {alpha0.tolist()} violate |alpha_i| <= pi - {margin:g}")
         d0 = float(self.model.D(alpha0))
         if d0 < delta:
+            # Only now is the grid search worth it: D(α0) ≥ δ already proves δ is reachable.
+            d_max = self.max_reachable_D
+            if delta > d_max:
+                raise ValueError(
+                    f"delta={delta!r} is above the largest D reachable with |alpha_i| <= pi - "
+                    f"{margin:g}: {d_max:.6g} (units D0)"
+                )
             raise ValueError(f"Z0 has D={d0:.6g} below delta={delta!r} (units D0)")
 
     def _check_initial_state(self) -> None:

@@ -400,8 +400,8 @@ def explicit_guess(problem: Problem) -> Solution:
 
     if problem.path is None:
         raise ValueError("init='explicit' needs a path (point mode has none)")
-    theta0 = float(problem.initial_state[2])
-    return explicit.track(problem.params, problem.path, problem.T_s, theta0_rad=theta0, Z0=problem.initial_state)
+    # the Problem's model: no second derivation of the swimmer for the guess
+    return explicit.track(problem.model, problem.path, problem.T_s, Z0=problem.initial_state)
 
 
 # ---- re-simulation ----------------------------------------------------------------------
@@ -561,10 +561,3 @@ def solve(
     sol.status = sol_status
     sol.success = bool(outcome["success"])
     return sol
-
-
-def solve_transcription(tr: Transcription, x0: np.ndarray, ipopt: IpoptOptions = IpoptOptions()) -> tuple[np.ndarray, dict[str, Any]]:
-    """Solve an already built transcription from ``x0``; (x_opt, Ipopt stats)."""
-    nlp_solver = ca.nlpsol("ocp", "ipopt", tr.nlp, {**ipopt.nlpsol_options(), **tr.derivatives})
-    result = nlp_solver(x0=x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
-    return np.asarray(result["x"], dtype=float).ravel(), dict(nlp_solver.stats())

@@ -44,10 +44,12 @@ from pathlib import Path as FsPath
 from typing import Any
 
 from models.params import SwimmerParams
+from models.swimmer import SwimmerModel
 from ocp.collocation import Grid
-from ocp.explicit import ExplicitOptions
+from ocp.explicit import ExplicitOptions, track
 from ocp.paths import Path, path_from_dict
 from ocp.problem import Problem
+from ocp.solution import Solution
 from ocp.solver import INIT_KINDS, IpoptOptions
 
 PROBLEM_KEYS: frozenset[str] = frozenset(
@@ -122,6 +124,11 @@ class Scenario:
             kw["target_um"] = tuple(kw["target_um"])
         path = None if kw.get("mode") == "point" else self.path
         return Problem(params=self.params, path=path, T_s=self.T_s, theta0_rad=self.theta0_rad, **kw)
+
+    def explicit_solution(self, model: SwimmerModel | None = None) -> Solution:
+        """The paper's explicit method on this scenario (``model``: an already built one)."""
+        swimmer = self.params if model is None else model
+        return track(swimmer, self.path, self.T_s, theta0_rad=self.theta0_rad, options=self.explicit)
 
     def ipopt(self, settings: OcpSettings | None = None) -> IpoptOptions:
         """Ipopt options of these (or the given) settings."""

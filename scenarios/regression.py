@@ -13,7 +13,6 @@ import json
 from pathlib import Path as FsPath
 from typing import Any
 
-from ocp.explicit import track
 from ocp.solution import Solution, atomic_write_text, to_json
 from ocp.solver import solve
 from scenarios.registry import OcpSettings, Scenario, registry
@@ -38,9 +37,10 @@ def compute(sc: Scenario) -> tuple[dict[str, Any], dict[str, Solution]]:
     sols: dict[str, Solution] = {}
     for mode, settings in pinned_settings(sc).items():
         init: Any = settings.init
+        problem = sc.problem(settings)
         if init == "explicit":
-            init = track(sc.params, sc.path, sc.T_s, theta0_rad=sc.theta0_rad, options=sc.explicit)
-        sol = solve(sc.problem(settings), settings.grid, init=init, ipopt=sc.ipopt(settings))
+            init = sc.explicit_solution(problem.model)
+        sol = solve(problem, settings.grid, init=init, ipopt=sc.ipopt(settings))
         sols[mode] = sol
         record["modes"][mode] = {
             "status": sol.status,

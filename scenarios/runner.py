@@ -17,7 +17,6 @@ import signal
 import sys
 import tempfile
 import threading
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
@@ -31,7 +30,6 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from ocp import plots  # noqa: E402
-from ocp.explicit import track  # noqa: E402
 from ocp.solution import Solution, atomic_write_text, to_json  # noqa: E402
 from ocp.solver import INTERRUPTED_STATUS, solve  # noqa: E402
 from scenarios.progress import progress as progress_bar  # noqa: E402
@@ -239,10 +237,8 @@ def solve_scenario(
     }
     step = "explicit method"
     try:
-        t0 = time.perf_counter()
         log(f"[{sc.name}] explicit method (exact tracking) over T = {sc.T_s:.4g} s ...")
-        ex = _tag(track(sc.params, sc.path, sc.T_s, theta0_rad=sc.theta0_rad, options=sc.explicit), sc)
-        ex.stats.setdefault("wall_time_s", time.perf_counter() - t0)
+        ex = _tag(sc.explicit_solution(problem.model), sc)
         sols["explicit"] = result.explicit = ex
         summary["methods"]["explicit"] = method_summary(ex)
         ex.save(stage.dir / "explicit")
@@ -324,9 +320,7 @@ def compare_scenario(sc: Scenario, out_root: FsPath, progress: bool = True, log:
     ex: Solution | None = None
     interrupted = False
     try:
-        t0 = time.perf_counter()
-        ex = _tag(track(sc.params, sc.path, sc.T_s, theta0_rad=sc.theta0_rad, options=sc.explicit), sc)
-        ex.stats.setdefault("wall_time_s", time.perf_counter() - t0)
+        ex = _tag(sc.explicit_solution(next(iter(problems.values())).model), sc)
         rows["explicit"] = method_summary(ex)
         previous_tube: Solution | None = None
         for label, settings in progress_bar(runs, len(runs), f"[{sc.name}] compare", enabled=progress):

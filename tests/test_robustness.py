@@ -50,7 +50,7 @@ from ocp.solver import (
 )
 from scenarios import runner
 from scenarios.__main__ import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_SOLVER_FAILED, main
-from scenarios.registry import ScenarioError, load_file
+from scenarios.registry import Scenario, ScenarioError, load_file
 
 LINE_T_S = 1.4939759036144582e-3
 """Horizon of the 'line' scenario: 100 τ (s)."""
@@ -259,7 +259,7 @@ def test_ctrl_c_in_explicit_method_saves_interrupted_summary(
     def interrupted_track(*args: Any, **kwargs: Any) -> Solution:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(runner, "track", interrupted_track)
+    monkeypatch.setattr(Scenario, "explicit_solution", interrupted_track)
     out = tmp_path / "out"
     assert main(["solve", str(_scenario_file(tmp_path)), "--out", str(out), "--quiet", "--no-gif"]) == EXIT_INTERRUPTED
     summary = json.loads((out / "case" / "summary.json").read_text())
