@@ -60,6 +60,11 @@ POINT_MODE_FIELD_SCALE: float = 1e-2
 """Field scale (units H₀) when there is no path to estimate one from."""
 
 
+MAX_GRADING: float = 1e3
+"""Largest ratio of consecutive element lengths: beyond it the shortest elements of a control
+interval fall towards round-off of the interval (found by fuzzing: 9e15 gave zero-length ones)."""
+
+
 @dataclass(frozen=True)
 class Grid:
     """The collocation grid.
@@ -97,8 +102,8 @@ class Grid:
         if isinstance(self.grading, bool) or not isinstance(self.grading, (int, float, np.integer, np.floating)):
             raise ValueError(f"grading must be a finite number >= 1, got {self.grading!r}")
         g = float(self.grading)
-        if not math.isfinite(g) or g < 1.0:
-            raise ValueError(f"grading must be a finite number >= 1, got {self.grading!r}")
+        if not math.isfinite(g) or g < 1.0 or g > MAX_GRADING:
+            raise ValueError(f"grading must be a number in [1, {MAX_GRADING:g}], got {self.grading!r}")
         object.__setattr__(self, "grading", g)
 
     @property
