@@ -4,6 +4,7 @@ the NLP, and the collocation defect recomputed through a second code path."""
 from __future__ import annotations
 
 import logging
+import shutil
 import math
 
 import casadi as ca
@@ -132,6 +133,10 @@ def test_jit_derivatives_match_interpreter(paper_params) -> None:
     prob = line_problem(paper_params, mode="tube", eps_um=0.05 * paper_params.scales.length_um)
     g = Grid(N=4, degree=2, elements=2)
     tr0, tr1 = transcribe(prob, g), transcribe(prob, g, jit=True)
+    # without a compiler jit falls back to the interpreter and this would compare it with itself
+    if shutil.which(colloc.JIT_COMPILER) is None:
+        pytest.skip(f"no C compiler {colloc.JIT_COMPILER!r} on PATH")
+    assert not tr1.element_functions["H"].is_a("SXFunction")
     rng = np.random.default_rng(0)
     x = rest_guess(tr0) + 1e-2 * rng.standard_normal(tr0.layout.n_w)
     lam = rng.standard_normal(tr0.lbg.size)

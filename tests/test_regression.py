@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from ocp.explicit import track
+from ocp.solver import IpoptOptions
 from scenarios.regression import OBJECTIVE_RTOL, compute, stored
 from scenarios.registry import registry
 
@@ -25,8 +26,9 @@ objective at OBJECTIVE_RTOL is the real check."""
 RESIM_TOL_ELL = 1e-2
 """Re-simulated error allowed on the (coarser) regression grids, in ℓ; the default grids are
 held to 1e-3 ℓ in tests/test_ocp.py."""
-CONSTRAINT_TOL = 1e-6
-"""Slack on constraints checked after the solve (nondimensional; Ipopt's constr_viol_tol is 1e-9)."""
+CONSTRAINT_TOL = 10 * IpoptOptions().constr_viol_tol
+"""Slack on constraints checked after the solve (nondimensional): Ipopt's constr_viol_tol, with
+a factor 10 for the round trip of the saved states through physical units."""
 
 SCENARIOS = registry()
 
@@ -52,6 +54,9 @@ def test_objective_matches_committed_value(name: str) -> None:
         if mode == "tube":
             ex = track(sc.params, sc.path, sc.T_s, theta0_rad=sc.theta0_rad, options=sc.explicit)
             if ex.status == "completed":
+                # Exact tracking lies inside every tube; the explicit field is continuous, not
+                # piecewise constant, so this holds up to the pwc discretisation of exact
+                # tracking, far below the margins seen here (orders of magnitude).
                 assert sol.energy_mT2_s <= ex.energy_mT2_s * (1 + 1e-6)
             eps_ell = problem.eps_um / sc.params.length_um
             err = sol.tracking_error_um / sc.params.length_um

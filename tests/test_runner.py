@@ -46,7 +46,8 @@ def test_files_and_summary(line_run) -> None:
     assert s["methods"]["ocp"]["status"] in SUCCESS_STATUSES
     assert s["methods"]["explicit"]["status"] == "completed"
     # the optimal tube solution never needs more energy than exact tracking (independent truth:
-    # exact tracking is feasible for the tube problem)
+    # exact tracking lies in the tube; up to the piecewise-constant discretisation of the
+    # explicit method's continuous field, orders of magnitude below the margin here)
     assert s["methods"]["ocp"]["energy_mT2_s"] <= s["methods"]["explicit"]["energy_mT2_s"]
     # no temporary folders left behind
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
@@ -64,7 +65,9 @@ def test_csv_columns_and_units(line_run) -> None:
         assert np.max(np.abs(data[:, 1:3])) < 10.0
         # Hx, Hy are the body field rotated by θ
         c, s_ = np.cos(data[:, 3]), np.sin(data[:, 3])
-        np.testing.assert_allclose(data[:, 8], c * data[:, 6] - s_ * data[:, 7], atol=1e-9 * max(1, np.abs(data[:, 6:]).max()))
+        scale = max(1, np.abs(data[:, 6:]).max())
+        np.testing.assert_allclose(data[:, 8], c * data[:, 6] - s_ * data[:, 7], atol=1e-9 * scale)
+        np.testing.assert_allclose(data[:, 9], s_ * data[:, 6] + c * data[:, 7], atol=1e-9 * scale)
         assert sol.status == res.summary["methods"][stem]["status"]
 
 
