@@ -3,7 +3,7 @@
 from models.linearize import Linearisation, linearise
 from models.params import AlignedRestWarning, SwimmerParams
 from models.simulate import SimulationResult, simulate, simulate_nd
-from models.swimmer import Swimmer, SwimmerModel, build_model
+from models.swimmer import Swimmer, SwimmerModel, build_model, joint_positions
 from models.units import Scales
 
 __all__ = [
@@ -15,6 +15,7 @@ __all__ = [
     "SwimmerModel",
     "SwimmerParams",
     "build_model",
+    "joint_positions",
     "linearise",
     "simulate",
     "simulate_nd",

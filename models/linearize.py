@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 
 from models.params import SwimmerParams
-from models.swimmer import SwimmerModel, build_model
+from models.swimmer import SwimmerModel, as_model, build_model
 from models.units import MT_PER_T, UM_PER_M
 
 KALMAN_RANK_RTOL: float = 1e-9
@@ -30,24 +30,44 @@ nondimensional model and many below the smallest genuine singular value seen
 
 @dataclass(frozen=True)
 class Linearisation:
-    """A, B at the equilibrium and the Π₂ Kalman data (nondimensional)."""
+    """ż = A z + B H at the equilibrium O (nondimensional), the swimmer it came from and
+    the Π₂ Kalman data.
 
+    Attributes:
+        params: the swimmer.
+        A, B: ∂Ż/∂Z (1/τ) and ∂Ż/∂H ((ℓ/τ or rad/τ) per H₀) at O, H = 0.
+        kalman: K = (B, AB, …, A^{n−1}B).
+        pi2_singular_values: the two singular values of Π₂K on unit-normalised columns.
+        pi2_rank: the rank decided with KALMAN_RANK_RTOL.
+    """
+
+    params: SwimmerParams
     A: np.ndarray
     B: np.ndarray
     kalman: np.ndarray
     pi2_singular_values: np.ndarray
     pi2_rank: int
 
+    @property
+    def nx(self) -> int:
+        """State dimension n + 2."""
+        return int(self.A.shape[0])
 
-def jacobians(model: SwimmerModel, Z: np.ndarray | None = None, H: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """A = ∂Ż/∂Z and B = ∂Ż/∂H at (Z, H) (default: the rest state O, H = 0)."""
+
+def jacobian_function(model: SwimmerModel) -> ca.Function:
+    """The CasADi Function (Z, H) → (A, B) = (∂Ż/∂Z, ∂Ż/∂H) of the body-frame dynamics
+    (nondimensional; map it to evaluate along a trajectory)."""
     Zs = ca.SX.sym("Z", model.nx)
     Hs = ca.SX.sym("H", 2)
     f = model.dynamics(Zs, Hs)
-    jac = ca.Function("AB", [Zs, Hs], [ca.jacobian(f, Zs), ca.jacobian(f, Hs)])
+    return ca.Function("AB", [Zs, Hs], [ca.jacobian(f, Zs), ca.jacobian(f, Hs)], ["Z", "H"], ["A", "B"])
+
+
+def jacobians(model: SwimmerModel, Z: np.ndarray | None = None, H: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """A = ∂Ż/∂Z and B = ∂Ż/∂H at (Z, H) (default: the rest state O, H = 0)."""
     z = model.rest_state_nd if Z is None else np.asarray(Z, dtype=float)
     h = np.zeros(2) if H is None else np.asarray(H, dtype=float)
-    A, B = jac(z, h)
+    A, B = jacobian_function(model)(z, h)
     return np.array(A), np.array(B)
 
 
@@ -74,12 +94,13 @@ def pi2_rank(K: np.ndarray, rtol: float = KALMAN_RANK_RTOL) -> tuple[int, np.nda
     return int(np.sum(s > rtol * col_scale)), s
 
 
-def linearise(model: SwimmerModel) -> Linearisation:
-    """A, B, K and the Π₂ rank at the equilibrium O."""
+def linearise(swimmer: SwimmerParams | SwimmerModel) -> Linearisation:
+    """A, B, K and the Π₂ rank at the equilibrium O (of the parameters' or the model's swimmer)."""
+    model = as_model(swimmer)
     A, B = jacobians(model)
     K = kalman_matrix(A, B)
     rank, s = pi2_rank(K)
-    return Linearisation(A, B, K, s, rank)
+    return Linearisation(model.params, A, B, K, s, rank)
 
 
 def kalman_minor_SI(params: SwimmerParams) -> float:

@@ -24,6 +24,12 @@ TABLE_MAGNETIZATION_A_UM2: tuple[float, float, float] = (1.6, 2.4, 3.2)
 TABLE_STIFFNESS_N_UM: float = 8.3e-7
 DEFAULT_ALPHA0_RAD: float = math.pi / 4
 """Rest angle of the second joint when none is given (the paper leaves α0 open)."""
+RATIO_RANGE: float = 1e50
+"""Largest ratio allowed between two drag coefficients, two magnetisations or two
+stiffnesses (the nondimensional model's parameters ξ/η, M_i/M₁, κ_j/κ₁). D is quadratic
+in the magnetisations and M⁻¹ holds products of up to four drag terms, so ratios within
+1e±50 keep every product within 1e±200, inside a double's range (1e±308); beyond it the
+model's values overflow to inf or NaN."""
 
 
 class AlignedRestWarning(UserWarning):
@@ -94,6 +100,8 @@ class SwimmerParams:
         object.__setattr__(self, "magnetization_A_um2", mags)
         object.__setattr__(self, "stiffness_N_um", kappas)
         object.__setattr__(self, "rest_angles_rad", rests)
+        self._check_scales()
+        self._check_ratios()
         if all(a == 0.0 for a in rests):
             warnings.warn(
                 "all rest angles are zero (straight swimmer): the linearised system at rest "
@@ -101,6 +109,40 @@ class SwimmerParams:
                 AlignedRestWarning,
                 stacklevel=3,
             )
+
+    def _check_scales(self) -> None:
+        """ValueError unless every nondimensionalisation scale is a positive finite number
+        (extreme but valid-looking values, e.g. length_um = 5e104, overflow τ = ηℓ³/κ)."""
+        sc = self.scales
+        values = {}
+        for name, attr in (
+            ("time tau (s)", "time_s"),
+            ("field H0 (mT)", "field_mT"),
+            ("velocity l/tau (um/s)", "velocity_um_per_s"),
+            ("energy H0^2 tau (mT^2 s)", "energy_mT2_s"),
+            ("D0", "D_scale"),
+        ):
+            try:
+                values[name] = float(getattr(sc, attr))
+            except (ZeroDivisionError, OverflowError):  # Python floats raise where numpy gives inf
+                values[name] = math.inf
+        bad = {k: v for k, v in values.items() if not (math.isfinite(v) and v > 0)}
+        if bad:
+            name, value = next(iter(bad.items()))
+            raise ValueError(
+                f"swimmer parameters give a scale out of floating-point range: {name} = {value!r} "
+                f"(length_um={self.length_um!r}, eta_N_s_per_m2={self.eta_N_s_per_m2!r}, "
+                f"magnetization_A_um2[0]={self.magnetization_A_um2[0]!r}, stiffness_N_um[0]={self.stiffness_N_um[0]!r})"
+            )
+
+    def _check_ratios(self) -> None:
+        """ValueError when a nondimensional ratio leaves 1e±50 (see RATIO_RANGE)."""
+        ratios = {"xi_N_s_per_m2 / eta_N_s_per_m2": self.drag_ratio}
+        ratios.update({f"magnetization_A_um2[{i}] / [0]": r for i, r in enumerate(self.magnetization_nd) if i and r})
+        ratios.update({f"stiffness_N_um[{j}] / [0]": r for j, r in enumerate(self.stiffness_nd) if j})
+        for name, r in ratios.items():
+            if not (1.0 / RATIO_RANGE <= abs(r) <= RATIO_RANGE):
+                raise ValueError(f"the ratio {name} = {r!r} leaves [1e-50, 1e50]: the model's values would overflow")
 
     @classmethod
     def paper(cls, alpha0: float = DEFAULT_ALPHA0_RAD) -> "SwimmerParams":

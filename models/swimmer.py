@@ -261,6 +261,28 @@ def as_model(swimmer: "SwimmerParams | SwimmerModel", name: str = "swimmer") -> 
     raise ValueError(f"{name} must be SwimmerParams or SwimmerModel, got {type(swimmer).__name__}")
 
 
+def joint_positions(params: SwimmerParams, Z: np.ndarray) -> np.ndarray:
+    """Joint positions in μm of states Z (physical: x, y μm; angles rad).
+
+    Args:
+        params: the swimmer (segment length ℓ, number of links).
+        Z: one state (n+2,) or several (K, n+2).
+
+    Returns:
+        (n+1, 2) for one state or (K, n+1, 2): the free end of S1 (x, y) first, then
+        each joint, then the free end of the last segment.
+    """
+    z = np.asarray(Z, dtype=float)
+    single = z.ndim == 1
+    z = np.atleast_2d(z)
+    if z.shape[1] != params.n_states:
+        raise ValueError(f"Z must have {params.n_states} columns, got {z.shape[1]}")
+    angles = z[:, 2:3] + np.concatenate([np.zeros((z.shape[0], 1)), np.cumsum(z[:, 3:], axis=1)], axis=1)
+    steps = params.length_um * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+    pts = np.concatenate([z[:, None, 0:2], z[:, None, 0:2] + np.cumsum(steps, axis=1)], axis=1)
+    return pts[0] if single else pts
+
+
 class Swimmer:
     """Numpy-facing view of :class:`SwimmerModel` in physical units.
 

@@ -80,6 +80,6 @@ def scales_from_table_units(
     ell_m = length_um / UM_PER_M
     kappa_N_m = stiffness_N_um / UM_PER_M
     mag_A_m2 = magnetization_A_um2 / UM_PER_M**2
-    tau = eta_N_s_per_m2 * ell_m**3 / kappa_N_m
+    tau = eta_N_s_per_m2 * (ell_m * ell_m * ell_m) / kappa_N_m  # products overflow to inf, ** raises
     field_T = kappa_N_m / mag_A_m2
     return Scales(length_um=length_um, time_s=tau, field_mT=field_T * MT_PER_T)

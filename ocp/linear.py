@@ -50,7 +50,7 @@ import cvxpy as cp
 import numpy as np
 import scipy.linalg
 
-from models.linearize import KALMAN_RANK_RTOL, kalman_matrix, linearise, pi2_rank
+from models.linearize import KALMAN_RANK_RTOL, Linearisation, kalman_matrix, linearise, pi2_rank
 from models.params import AlignedRestWarning, SwimmerParams
 from models.simulate import simulate_nd
 from models.swimmer import SwimmerModel, as_model, build_model
@@ -76,29 +76,6 @@ class UnreachableTargetError(ValueError):
 # ---------------------------------------------------------------------------------------
 # the linearisation and the Kalman test
 # ---------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class LinearSystem:
-    """ż = A z + B H at rest (nondimensional), with the swimmer it came from."""
-
-    params: SwimmerParams
-    A: np.ndarray
-    B: np.ndarray
-    kalman_rank: int
-    kalman_singular_values: np.ndarray
-
-    @property
-    def nx(self) -> int:
-        """State dimension n + 2."""
-        return int(self.A.shape[0])
-
-
-def linear_system(swimmer: SwimmerParams | SwimmerModel) -> LinearSystem:
-    """A, B and the Π₂ Kalman rank at the equilibrium O, from :func:`models.linearize.linearise`."""
-    model = as_model(swimmer)
-    lin = linearise(model)
-    return LinearSystem(model.params, lin.A, lin.B, lin.pi2_rank, lin.pi2_singular_values)
-
-
 @dataclass(frozen=True)
 class KalmanSweep:
     """The Π₂ Kalman test across rest angles α0 (last joint), rest angles otherwise fixed.
@@ -236,10 +213,10 @@ def _check_target(target_um: Any) -> np.ndarray:
     return tgt
 
 
-def gramian(swimmer: SwimmerParams | SwimmerModel | LinearSystem, T_s: float, N: int) -> np.ndarray:
+def gramian(swimmer: SwimmerParams | SwimmerModel | Linearisation, T_s: float, N: int) -> np.ndarray:
     """The discrete Gramian W in μm²/(mT²·s) (least energy to reach δp: δpᵀ W⁻¹ δp in mT²·s)."""
     _check_horizon(T_s, N)
-    lin = swimmer if isinstance(swimmer, LinearSystem) else linear_system(swimmer)
+    lin = swimmer if isinstance(swimmer, Linearisation) else linearise(swimmer)
     sc = lin.params.scales
     W = discrete_gramian_nd(lin.A, lin.B, T_s / sc.time_s, int(N))
     return W * sc.length_um**2 / sc.energy_mT2_s
@@ -304,7 +281,7 @@ class SteeringResult:
         return float(np.max(np.linalg.norm(self.H_mT, axis=1)))
 
 
-def _unreachable_check(lin: LinearSystem, W_nd: np.ndarray, unit: np.ndarray, target_um: np.ndarray, T_s: float, N: int) -> None:
+def _unreachable_check(lin: Linearisation, W_nd: np.ndarray, unit: np.ndarray, target_um: np.ndarray, T_s: float, N: int) -> None:
     """Raise :class:`UnreachableTargetError` when ``unit`` leaves the reachable subspace."""
     w, V = np.linalg.eigh(0.5 * (W_nd + W_nd.T))
     ratio = math.sqrt(max(w[0], 0.0) / w[1]) if w[1] > 0 else 0.0
@@ -323,10 +300,10 @@ def _unreachable_check(lin: LinearSystem, W_nd: np.ndarray, unit: np.ndarray, ta
         f"{comp * float(np.linalg.norm(target_um)):.3g} μm {where} "
     )
     gram = f"discrete Gramian (T={T_s:g} s, N={N}) singular-value ratio {ratio:.2e} <= {KALMAN_RANK_RTOL:g}"
-    if lin.kalman_rank < 2:
+    if lin.pi2_rank < 2:
         raise UnreachableTargetError(
             head + "cannot be reached in any time. "
-            f"Pi_2 Kalman rank is {lin.kalman_rank} < 2 (singular values {lin.kalman_singular_values}); {gram}. "
+            f"Pi_2 Kalman rank is {lin.pi2_rank} < 2 (singular values {lin.pi2_singular_values}); {gram}. "
             "For alpha0 = 0 the first row of the Kalman matrix is zero (paper, Remark after Theorem 3); "
             "use a bent swimmer (alpha0 != 0) or a target across the axis."
         )
@@ -337,7 +314,7 @@ def _unreachable_check(lin: LinearSystem, W_nd: np.ndarray, unit: np.ndarray, ta
 
 
 def steer_min_energy(
-    swimmer: SwimmerParams | SwimmerModel | LinearSystem,
+    swimmer: SwimmerParams | SwimmerModel | Linearisation,
     target_um: Any,
     T_s: float,
     N: int,
@@ -346,7 +323,7 @@ def steer_min_energy(
     """Least-energy piecewise-constant field moving the linearised (x, y) from rest by δp.
 
     Args:
-        swimmer: the swimmer (or its :class:`LinearSystem`).
+        swimmer: the swimmer (or its :class:`models.linearize.Linearisation`).
         target_um: δp = (x, y) in μm, lab frame; the swimmer starts at rest at the origin along +x.
         T_s: horizon in s. N: number of equal field intervals.
         Hmax_mT: optional bound |H_k| ≤ Hmax (mT), a second-order cone per interval.
@@ -366,7 +343,7 @@ def steer_min_energy(
         isinstance(Hmax_mT, (int, float, np.floating)) and math.isfinite(Hmax_mT) and Hmax_mT > 0
     ):
         raise ValueError(f"Hmax_mT must be a positive number (mT) or None, got {Hmax_mT!r}")
-    lin = swimmer if isinstance(swimmer, LinearSystem) else linear_system(swimmer)
+    lin = swimmer if isinstance(swimmer, Linearisation) else linearise(swimmer)
     sc = lin.params.scales
     T = T_s / sc.time_s
     h = T / N
@@ -440,7 +417,7 @@ def steer_min_energy(
 
 
 def min_peak_field_mT(
-    swimmer: SwimmerParams | SwimmerModel | LinearSystem, target_um: Any, T_s: float, N: int
+    swimmer: SwimmerParams | SwimmerModel | Linearisation, target_um: Any, T_s: float, N: int
 ) -> float:
     """The least bound Hmax (mT) for which steering to δp in T on N intervals is feasible:
     min_H max_k |H_k| subject to the same linear dynamics (a second-order cone program),
@@ -448,7 +425,7 @@ def min_peak_field_mT(
     _check_horizon(T_s, N)
     N = int(N)
     tgt = _check_target(target_um)
-    lin = swimmer if isinstance(swimmer, LinearSystem) else linear_system(swimmer)
+    lin = swimmer if isinstance(swimmer, Linearisation) else linearise(swimmer)
     sc = lin.params.scales
     h = T_s / sc.time_s / N
     Ad, Bd = zoh(lin.A, lin.B, h)
@@ -516,17 +493,11 @@ def apply_to_nonlinear(model: SwimmerModel, steering: SteeringResult) -> Nonline
         raise ValueError(f"steering has status {steering.status!r}: nothing to apply ({steering.message})")
     t_nd = steering.t_s / sc.time_s
     sim = simulate_nd(model, model.rest_state_nd, t_nd, steering.H_nd, frame="body", kind="pwc")
-    # When its chained call fails, simulate_nd retries interval by interval and reports
-    # success=False even if the retry reaches the final time: every row finite means it did.
-    completed = bool(sim.success or np.all(np.isfinite(sim.Z)))
-    message = sim.message if not sim.success else ""
-    if completed and not sim.success:
-        message = f"completed interval by interval after the chained CVODES call failed ({sim.message})"
     Z = sim.Z.copy()
     Z[:, :2] *= sc.length_um
     final = Z[-1, :2]
-    err = float(np.linalg.norm(final - steering.target_um)) if completed else float("nan")
-    return NonlinearCheck(steering, Z, final, err, completed, message)
+    err = float(np.linalg.norm(final - steering.target_um)) if sim.success else float("nan")
+    return NonlinearCheck(steering, Z, final, err, bool(sim.success), sim.message)
 
 
 @dataclass(frozen=True)
@@ -568,7 +539,7 @@ def error_sweep(
 ) -> ErrorSweep:
     """Steer to δp = m·direction for each magnitude m (μm), re-simulate, fit the log-log slope."""
     model = as_model(swimmer)
-    lin = linear_system(model)
+    lin = linearise(model)
     d = _check_target(direction)
     d = d / np.linalg.norm(d)
     mags = np.asarray(magnitudes_um, dtype=float).ravel()
@@ -601,7 +572,7 @@ def linear_warm_start(
     (it is not applied). ``stats`` holds the linear prediction and the nonlinear miss.
     """
     model = as_model(swimmer)
-    st = steer_min_energy(linear_system(model), target_um, T_s, N, Hmax_mT)
+    st = steer_min_energy(linearise(model), target_um, T_s, N, Hmax_mT)
     if not st.success:
         raise ValueError(f"no linear warm start for target_um={tuple(float(v) for v in st.target_um)}: {st.message}")
     chk = apply_to_nonlinear(model, st)
@@ -642,12 +613,10 @@ def linear_warm_start(
 __all__ = [
     "SOLVER",
     "KalmanSweep",
-    "LinearSystem",
     "SteeringResult",
     "NonlinearCheck",
     "ErrorSweep",
     "UnreachableTargetError",
-    "linear_system",
     "kalman_sweep",
     "zoh",
     "discrete_gramian_nd",

@@ -30,7 +30,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from models.linearize import KALMAN_RANK_RTOL, kalman_matrix  # noqa: E402
+from models.linearize import KALMAN_RANK_RTOL, kalman_matrix, linearise  # noqa: E402
 from models.params import SwimmerParams  # noqa: E402
 from models.swimmer import build_model  # noqa: E402
 from ocp import linear  # noqa: E402
@@ -151,7 +151,7 @@ def _kalman(out: FsPath, progress: bool) -> dict[str, Any]:
 
 def _structure(params: SwimmerParams) -> dict[str, Any]:
     """The full linearisation at rest: how many of the 5 states a field can move."""
-    lin = linear.linear_system(params)
+    lin = linearise(params)
     K = kalman_matrix(lin.A, lin.B)
     Kn = K / np.linalg.norm(K, axis=0)
     s = np.linalg.svd(Kn, compute_uv=False)
@@ -164,8 +164,8 @@ def _structure(params: SwimmerParams) -> dict[str, Any]:
     return {
         "A_nd": lin.A,
         "B_nd": lin.B,
-        "pi2_rank": lin.kalman_rank,
-        "pi2_singular_values": lin.kalman_singular_values,
+        "pi2_rank": lin.pi2_rank,
+        "pi2_singular_values": lin.pi2_singular_values,
         "full_kalman_singular_values_scaled": s,
         "full_kalman_rank": rank,
         "static_gain_xy_theta_nd": gain,
@@ -174,7 +174,7 @@ def _structure(params: SwimmerParams) -> dict[str, Any]:
 
 
 def _energies(params: SwimmerParams) -> dict[str, Any]:
-    lin = linear.linear_system(params)
+    lin = linearise(params)
     sc = params.scales
     rows = []
     for T_tau in ENERGY_HORIZONS_TAU:
@@ -271,7 +271,7 @@ def _ellipses(out: FsPath, params: SwimmerParams) -> dict[str, Any]:
     axes[0].grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     # semi-axes against T: continuous Gramian (any N) and the N-interval ZOH one
-    lin = linear.linear_system(params)
+    lin = linearise(params)
     T_grid = np.logspace(-2, 2, 41)
     cont = np.array([np.sqrt(np.linalg.eigvalsh(linear.continuous_gramian_nd(lin.A, lin.B, t))) for t in T_grid])
     cont *= sc.length_um / math.sqrt(sc.energy_mT2_s) * math.sqrt(UNIT_ENERGY_MT2_S)

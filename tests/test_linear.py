@@ -12,6 +12,7 @@ import warnings
 import numpy as np
 import pytest
 
+from models.linearize import linearise
 from models.params import AlignedRestWarning, SwimmerParams
 from models.swimmer import build_model
 from ocp import linear as L
@@ -41,14 +42,14 @@ def _paper(alpha0: float) -> SwimmerParams:
 def bent(paper_params, paper_model):
     """The Table swimmer with α0 = π/4 (tests/conftest.py), and its linearisation."""
     assert paper_params.rest_angles_rad == (0.0, math.pi / 4)
-    return paper_params, paper_model, L.linear_system(paper_model)
+    return paper_params, paper_model, linearise(paper_model)
 
 
 @pytest.fixture(scope="module")
 def straight():
     p = _paper(0.0)
     model = build_model(p)
-    return p, model, L.linear_system(model)
+    return p, model, linearise(model)
 
 
 def _closed_form_zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:

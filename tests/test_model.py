@@ -227,9 +227,18 @@ def test_equilibria_and_stability(paper_model: SwimmerModel) -> None:
     shape_block = A[3:, 3:]
     eig = np.linalg.eigvals(shape_block)
     assert np.all(eig.real < 0), eig
-    # Relaxation times 1/|λ| in τ: the fast and slow shape modes (reported in the README).
+    # Relaxation times 1/|λ| in τ: the fast and slow shape modes. Second code path: at
+    # rest Y0 = 0, so ∂F0/∂α = M⁻¹ ∂Y0/∂α = M⁻¹[:, shape] diag(κ_nd), from a numpy inverse
+    # of the drag matrix (not CasADi's Jacobian of the dynamics); the two agree to
+    # round-off of a 5×5 inverse (1e-10 relative).
     relax = np.sort(1.0 / np.abs(eig.real))
-    assert 0.01 < relax[0] < relax[-1] < 1.0
+    p = paper_model.params
+    Minv = np.linalg.inv(np.array(paper_model.M(p.rest_angles_rad)))
+    shape_numpy = Minv[3:, 3:] @ np.diag(p.stiffness_nd)
+    relax_numpy = np.sort(1.0 / np.abs(np.linalg.eigvals(shape_numpy).real))
+    np.testing.assert_allclose(relax, relax_numpy, rtol=1e-10)
+    # the README states them to three decimals: 0.037 τ and 0.178 τ
+    np.testing.assert_allclose(relax, [0.037, 0.178], atol=5e-4)
 
 
 def test_relaxation_to_rest_dissipates_elastic_energy(paper_model: SwimmerModel) -> None:
@@ -396,11 +405,31 @@ def test_units_table_values(paper_params: SwimmerParams) -> None:
         ({"magnetization_A_um2": (1.0, float("nan"), 2.0)}, "magnetization_A_um2[1]"),
         ({"magnetization_A_um2": (0.0, 1.0, 2.0)}, "magnetization_A_um2[0]"),
         ({"length_um": "ten"}, "length_um"),
+        ({"xi_N_s_per_m2": "1"}, "xi_N_s_per_m2"),
+        ({"stiffness_N_um": (0.0, 1e-6)}, "stiffness_N_um[0]"),
+        ({"length_um": 5e104}, "out of floating-point range"),  # τ = ηℓ³/κ overflows
+        ({"length_um": 1e200}, "out of floating-point range"),  # ℓ³ beyond a double
     ],
 )
 def test_params_validation_names_field_and_value(kwargs: dict, needle: str) -> None:
     with pytest.raises(ValueError) as err:
         SwimmerParams(**kwargs)
+    assert needle in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "build, needle",
+    [
+        (lambda: SwimmerParams.paper(4.0), "alpha0"),
+        (lambda: SwimmerParams.paper(-math.pi), "alpha0"),
+        (lambda: SwimmerParams.from_dict(5), "5"),
+        (lambda: SwimmerParams.from_dict({"length": 10.0}), "length"),
+    ],
+)
+def test_params_constructors_name_the_bad_value(build, needle: str) -> None:
+    with pytest.raises(ValueError) as err:
+        build()
     assert needle in str(err.value)
 
 
