@@ -21,7 +21,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass, fields
 from functools import cached_property
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any, Callable, ClassVar, Mapping
 
 import casadi as ca
 import numpy as np
@@ -51,6 +51,42 @@ def _bool(name: str, value: Any) -> bool:
     return bool(value)
 
 
+def _one_of(options: tuple[str, ...]) -> Callable[[str, Any], str]:
+    def check(name: str, value: Any) -> str:
+        if value not in options:
+            raise ValueError(f"{name} must be one of {options}, got {value!r}")
+        return value
+
+    return check
+
+
+def _waypoints(name: str, value: Any) -> tuple[tuple[float, float], ...]:
+    try:
+        raw = tuple(value)
+    except TypeError:
+        raise ValueError(f"{name} must be a sequence of (x, y) pairs, got {value!r}") from None
+    pts = tuple(_point(f"{name}[{i}]", p) for i, p in enumerate(raw))
+    if len(pts) < 2:
+        raise ValueError(f"{name} must hold at least 2 points, got {len(pts)}")
+    return pts
+
+
+def _times(name: str, value: Any) -> tuple[float, ...]:
+    try:
+        items = tuple(value)
+    except TypeError:
+        raise ValueError(f"{name} must be a sequence of times in s, got {value!r}") from None
+    return tuple(real_number(f"{name}[{i}]", v) for i, v in enumerate(items))
+
+
+def _path(name: str, value: Any) -> "Path":
+    if isinstance(value, Mapping):
+        value = path_from_dict(value)
+    if not isinstance(value, Path):
+        raise ValueError(f"{name} must be a Path, got {value!r}")
+    return value
+
+
 def _rotate(c: float, s: float, u: ca.SX, n: ca.SX) -> tuple[ca.SX, ca.SX]:
     """Components of u·e + n·e⊥ with e = (c, s)."""
     return c * u - s * n, s * u + c * n
@@ -64,8 +100,23 @@ class PathFunctions:
     v: ca.Function
 
 
+Validator = Callable[[str, Any], Any]
+"""(field name, value) → the checked value, or a ValueError naming the field and the value."""
+
+
 class Path(ABC):
-    """A planar C¹ path in μm, parametrised by time in s."""
+    """A planar C¹ path in μm, parametrised by time in s.
+
+    Concrete paths are frozen dataclasses; ``FIELD_CHECKS`` maps each field to its
+    validator, applied by ``__post_init__`` (which a path extends for checks that involve
+    several fields).
+    """
+
+    FIELD_CHECKS: ClassVar[Mapping[str, Validator]] = MappingProxyType({})
+
+    def __post_init__(self) -> None:
+        for name, check in self.FIELD_CHECKS.items():
+            object.__setattr__(self, name, check(name, getattr(self, name)))
 
     @abstractmethod
     def position(self, t: ca.SX | float) -> ca.SX:
@@ -159,10 +210,9 @@ class Line(Path):
     direction_rad: float = 0.0
     speed_um_per_s: float = 1.0
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "start_um", _point("start_um", self.start_um))
-        object.__setattr__(self, "direction_rad", real_number("direction_rad", self.direction_rad))
-        object.__setattr__(self, "speed_um_per_s", positive_number("speed_um_per_s", self.speed_um_per_s))
+    FIELD_CHECKS: ClassVar[Mapping[str, Validator]] = MappingProxyType(
+        {"start_um": _point, "direction_rad": real_number, "speed_um_per_s": positive_number}
+    )
 
     def position(self, t: ca.SX | float) -> ca.SX:
         d = self.speed_um_per_s * t
@@ -187,12 +237,15 @@ class Circle(Path):
     heading_rad: float = 0.0
     counterclockwise: bool = True
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "radius_um", positive_number("radius_um", self.radius_um))
-        object.__setattr__(self, "period_s", positive_number("period_s", self.period_s))
-        object.__setattr__(self, "start_um", _point("start_um", self.start_um))
-        object.__setattr__(self, "heading_rad", real_number("heading_rad", self.heading_rad))
-        object.__setattr__(self, "counterclockwise", _bool("counterclockwise", self.counterclockwise))
+    FIELD_CHECKS: ClassVar[Mapping[str, Validator]] = MappingProxyType(
+        {
+            "radius_um": positive_number,
+            "period_s": positive_number,
+            "start_um": _point,
+            "heading_rad": real_number,
+            "counterclockwise": _bool,
+        }
+    )
 
     def position(self, t: ca.SX | float) -> ca.SX:
         s = 1.0 if self.counterclockwise else -1.0
@@ -222,13 +275,16 @@ class Wavy(Path):
     wavelength_um: float = 5.0
     phase_rad: float = 0.0
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "start_um", _point("start_um", self.start_um))
-        object.__setattr__(self, "direction_rad", real_number("direction_rad", self.direction_rad))
-        object.__setattr__(self, "speed_um_per_s", positive_number("speed_um_per_s", self.speed_um_per_s))
-        object.__setattr__(self, "amplitude_um", nonnegative_number("amplitude_um", self.amplitude_um))
-        object.__setattr__(self, "wavelength_um", positive_number("wavelength_um", self.wavelength_um))
-        object.__setattr__(self, "phase_rad", real_number("phase_rad", self.phase_rad))
+    FIELD_CHECKS: ClassVar[Mapping[str, Validator]] = MappingProxyType(
+        {
+            "start_um": _point,
+            "direction_rad": real_number,
+            "speed_um_per_s": positive_number,
+            "amplitude_um": nonnegative_number,
+            "wavelength_um": positive_number,
+            "phase_rad": real_number,
+        }
+    )
 
     def position(self, t: ca.SX | float) -> ca.SX:
         s = self.speed_um_per_s * t
@@ -286,20 +342,13 @@ class Spline(Path):
     times_s: tuple[float, ...] = ()
     duration_s: float = 1.5e-3
 
+    FIELD_CHECKS: ClassVar[Mapping[str, Validator]] = MappingProxyType(
+        {"waypoints_um": _waypoints, "times_s": _times, "duration_s": positive_number}
+    )
+
     def __post_init__(self) -> None:
-        try:
-            raw = tuple(self.waypoints_um)
-        except TypeError:
-            raise ValueError(f"waypoints_um must be a sequence of (x, y) pairs, got {self.waypoints_um!r}") from None
-        pts = tuple(_point(f"waypoints_um[{i}]", p) for i, p in enumerate(raw))
-        if len(pts) < 2:
-            raise ValueError(f"waypoints_um must hold at least 2 points, got {len(pts)}")
-        object.__setattr__(self, "waypoints_um", pts)
-        object.__setattr__(self, "duration_s", positive_number("duration_s", self.duration_s))
-        try:
-            times = tuple(real_number(f"times_s[{i}]", v) for i, v in enumerate(tuple(self.times_s)))
-        except TypeError:
-            raise ValueError(f"times_s must be a sequence of times in s, got {self.times_s!r}") from None
+        super().__post_init__()
+        pts, times = self.waypoints_um, self.times_s
         if times:
             if len(times) != len(pts):
                 raise ValueError(f"times_s must have one time per waypoint ({len(pts)}), got {len(times)}")
@@ -310,7 +359,6 @@ class Spline(Path):
                     raise ValueError(
                         f"times_s must be strictly increasing; times_s[{i}]={times[i]!r} <= times_s[{i - 1}]={times[i - 1]!r}"
                     )
-        object.__setattr__(self, "times_s", times)
 
     @property
     def knots_s(self) -> np.ndarray:
@@ -358,16 +406,15 @@ class SpeedProfile(Path):
     ramp_s: float = 1.5e-4
     rate: float = 1.0
 
-    def __post_init__(self) -> None:
-        if isinstance(self.path, Mapping):
-            object.__setattr__(self, "path", path_from_dict(self.path))
-        if not isinstance(self.path, Path):
-            raise ValueError(f"path must be a Path, got {self.path!r}")
-        if self.kind not in SPEED_PROFILE_KINDS:
-            raise ValueError(f"kind must be one of {SPEED_PROFILE_KINDS}, got {self.kind!r}")
-        object.__setattr__(self, "duration_s", positive_number("duration_s", self.duration_s))
-        object.__setattr__(self, "ramp_s", positive_number("ramp_s", self.ramp_s))
-        object.__setattr__(self, "rate", positive_number("rate", self.rate))
+    FIELD_CHECKS: ClassVar[Mapping[str, Validator]] = MappingProxyType(
+        {
+            "path": _path,
+            "kind": _one_of(SPEED_PROFILE_KINDS),
+            "duration_s": positive_number,
+            "ramp_s": positive_number,
+            "rate": positive_number,
+        }
+    )
 
     def clock(self, t: ca.SX | float) -> ca.SX:
         """s(t) in s."""
