@@ -4,6 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 DEFAULT_SCENARIO := rescue_line
+DEMO_OUT := out
 
 .PHONY: demo test results regression-update bench clean
 
@@ -15,13 +16,13 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(PY) -m models
-	MPLBACKEND=Agg $(PY) -m scenarios solve $(DEFAULT_SCENARIO) --out results
+	MPLBACKEND=Agg $(PY) -m scenarios solve $(DEFAULT_SCENARIO) --out $(DEMO_OUT)
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m pytest -q
 
 clean:
-	rm -rf $(VENV) .pytest_cache build *.egg-info
+	rm -rf $(VENV) .pytest_cache build *.egg-info $(DEMO_OUT)
 
 results: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m scenarios solve all --out results --quiet
