@@ -48,8 +48,9 @@ from benchmarks.problem import BENCHMARK, BenchmarkProblem
 from models.swimmer import SwimmerModel, build_model
 from ocp import explicit
 from ocp.collocation import Grid, transcribe
+from ocp.files import atomic_write_text, to_json
 from ocp.problem import Problem
-from ocp.solution import Solution, atomic_write_text, to_json
+from ocp.solution import Solution
 from ocp.solver import IpoptOptions, resimulate, solve
 from scenarios.registry import get as get_scenario
 from scenarios.registry import registry
@@ -175,7 +176,7 @@ def _product_row(problem: Problem, grid: Grid, ipopt: IpoptOptions, init: str = 
     st = sol.stats
     it = int(st.get("iterations", -1))
     solve_s = float(st.get("wall_time_s", math.nan))
-    fg = float(st.get("t_wall_nlp_fg", math.nan))
+    fg = float(st.get("nlp_eval_s", math.nan))
     nlp = {k: float(v) for k, v in dict(st.get("t_wall_nlp", {})).items()}
     row.update(
         {

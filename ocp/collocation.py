@@ -34,7 +34,7 @@ import shutil
 import subprocess
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import casadi as ca
@@ -72,7 +72,8 @@ class Grid:
     The default (Radau, degree 4, two elements per control interval, the first a fifth
     of it) was chosen by re-simulation: on the benchmark problem (100 τ circle, penalty
     mode, N = 100) its re-simulated position error is 4e-4 ℓ, against 8e-3 ℓ for the
-    textbook Radau degree 3 with one element (see tests/test_ocp.py for the order in N).
+    textbook Radau degree 3 with one element (tests/test_ocp.py checks that the error
+    falls with N and stays below the verdict's default tolerance, 1e-3 ℓ, at N = 100).
 
     Attributes:
         N: number of control intervals (fields constant on each), ≥ 1.
@@ -187,8 +188,27 @@ class Layout:
         return np.concatenate([np.ravel(Xm), np.ravel(Xc), np.ravel(U)])
 
 
-@dataclass
-class Transcription:
+@dataclass(frozen=True)
+class CollocationData:
+    """The collocation coefficients and the time grid of one (problem, grid).
+
+    Attributes:
+        tau: the d collocation points in (0, 1].
+        C, Dc, B: collocation derivative, continuity and quadrature coefficients.
+        mesh: element boundaries (τ), h: element lengths (τ), t_colloc: (Ne·d,) times (τ).
+    """
+
+    tau: np.ndarray
+    C: np.ndarray
+    Dc: np.ndarray
+    B: np.ndarray
+    mesh: np.ndarray
+    h: np.ndarray
+    t_colloc: np.ndarray
+
+
+@dataclass(frozen=True)
+class Transcription(CollocationData):
     """The NLP of one (problem, grid).
 
     Attributes:
@@ -201,13 +221,12 @@ class Transcription:
         element_layout: per-element constraint rows (n_dyn residual+continuity rows,
             nD D rows, then d tube rows in tube mode), nc rows in all.
         lbx, ubx, lbg, ubg: bounds (numpy).
-        tau: the d collocation points in (0, 1].
-        C, Dc, B: collocation derivative, continuity and quadrature coefficients.
-        mesh: element boundaries (τ), h: element lengths (τ), t_colloc: (Ne·d,) times (τ).
+        tau, C, Dc, B, mesh, h, t_colloc: see :class:`CollocationData`.
         field_scale: H = field_scale · U (units H₀).
         p_ref_colloc, p_ref_mesh: the reference at collocation and mesh times (ℓ) or None.
         g_blocks: name → slice of g, for diagnostics.
-        energy_expr, track_expr: w → the two terms of the objective.
+        energy_function, tracking_function: the Functions w → the two terms of the
+            objective (energy ∫|H|²dt, penalty w∫|p − p_ref|²dt), nondimensional.
         build_time_s: wall time to build the expressions.
     """
 
@@ -221,20 +240,13 @@ class Transcription:
     ubx: np.ndarray
     lbg: np.ndarray
     ubg: np.ndarray
-    tau: np.ndarray
-    C: np.ndarray
-    Dc: np.ndarray
-    B: np.ndarray
-    mesh: np.ndarray
-    h: np.ndarray
-    t_colloc: np.ndarray
     field_scale: float
     p_ref_colloc: np.ndarray | None
     p_ref_mesh: np.ndarray | None
     g_blocks: dict[str, slice]
     element_layout: dict[str, Any]
-    energy_expr: ca.Function
-    track_expr: ca.Function
+    energy_function: ca.Function
+    tracking_function: ca.Function
     build_time_s: float = 0.0
 
     @property
@@ -248,10 +260,13 @@ class Transcription:
 
     def objective_parts(self, w: np.ndarray) -> tuple[float, float]:
         """(energy ∫|H|²dt, tracking term w∫|p − p_ref|²dt), nondimensional."""
-        return float(self.energy_expr(w)), float(self.track_expr(w))
+        return float(self.energy_function(w)), float(self.tracking_function(w))
 
-    def solution_from(self, x_opt: np.ndarray, stats: dict[str, Any]) -> Solution:
-        """A physical-units :class:`Solution` on the mesh from a decision vector."""
+    def solution_from(
+        self, x_opt: np.ndarray, stats: dict[str, Any] | None = None, *, status: str = "unknown", success: bool = False
+    ) -> Solution:
+        """A physical-units :class:`Solution` on the mesh from a decision vector, with the
+        status and success the solver decided (not judged: see :mod:`ocp.verdict`)."""
         prob, lay = self.problem, self.layout
         sc = prob.params.scales
         Xm, Xc, U = lay.unpack(x_opt)
@@ -267,8 +282,7 @@ class Transcription:
         p_ref = None
         if prob.path is not None:
             p_ref = prob.path.sample(self.mesh * sc.time_s)
-        status = str(stats.get("return_status", "unknown"))
-        out_stats = dict(stats)
+        out_stats = dict(stats or {})
         out_stats.update(
             {
                 "energy_nd": energy,
@@ -292,9 +306,11 @@ class Transcription:
             H=H_rows * sc.field_mT,
             D=D_along(prob.model, Z),
             status=status,
-            success=bool(stats.get("success", False)),
+            success=bool(success),
             control="piecewise_constant",
             p_ref=p_ref,
+            path=prob.path,
+            T_s=prob.T_s,
             energy_mT2_s=energy * sc.energy_mT2_s,
             stats=out_stats,
             collocation={"tau": tau_full.tolist(), "Xc": coll.tolist(), "scheme": self.grid.scheme},
@@ -366,47 +382,37 @@ def _triplets(sp: ca.Sparsity) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(r, dtype=np.int64), np.asarray(c, dtype=np.int64)
 
 
-def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False) -> Transcription:
-    """Build the NLP of ``problem`` on ``grid`` (see :class:`Layout` for w).
-
-    The constraints of each element (collocation residuals, continuity, D(α_j), the
-    tube) are one small SX Function of the element's own unknowns, mapped over the
-    elements; its Jacobian and the Hessian of its Lagrangian are taken per element and
-    summed into the global sparse matrices, so evaluation and build costs grow linearly
-    in the number of elements. The few global terms (objective, exact/point conditions,
-    |H| ≤ Hmax) are SX of w. ``jit`` compiles the element Functions with JIT_COMPILER
-    (on the benchmark grid 6x less time in function evaluations, 2-3 s more to build;
-    bit-identical values); without a working compiler it logs one warning line and
-    builds without jit. Every element Function has its common subexpressions merged.
-    """
-
-    t_start = time.perf_counter()
-    model = problem.model
-    nx = model.nx
+def _collocation(problem: Problem, grid: Grid) -> CollocationData:
     d = grid.degree
-    m = grid.elements
-    Ne = grid.n_elements
-    K = Ne + 1
-    lay = Layout(nx=nx, K=K, Ne=Ne, d=d, N=grid.N)
-    T = problem.T_nd
-    sc = problem.params.scales
-    legendre = grid.scheme == "legendre"
-
     tau = np.asarray(ca.collocation_points(d, grid.scheme), dtype=float)
     Cm, Dm, Bm = (np.asarray(v, dtype=float) for v in ca.collocation_coeff(list(tau)))
-    Dm, Bm = Dm.ravel(), Bm.ravel()
-    mesh = grid.mesh(T)
+    mesh = grid.mesh(problem.T_nd)
     h = np.diff(mesh)
     t_colloc = (mesh[:-1, None] + tau[None, :] * h[:, None]).ravel()
-    fs = field_scale_for(problem)
-    p_ref_c = p_ref_m = None
-    if problem.path is not None:
-        pf = problem.path.functions(sc)
-        p_ref_c = np.array(pf.p.map(t_colloc.size)(t_colloc.reshape(1, -1))).T  # Ne·d × 2
-        p_ref_m = np.array(pf.p.map(mesh.size)(mesh.reshape(1, -1))).T  # K × 2
-    tube = problem.mode == "tube"
+    return CollocationData(tau, Cm, Dm.ravel(), Bm.ravel(), mesh, h, t_colloc)
 
-    # ---- one element: v = [X_start, X_1..X_d, X_end, U], q = [h, p_ref at the points]
+
+@dataclass(frozen=True)
+class _ElementConstraints:
+    """One element's constraints as SX Functions of v = [X_start, X_1..X_d, X_end, U] and
+    q = [h, p_ref at the d points], with the sparsity of their derivatives."""
+
+    functions: dict[str, ca.Function]  # "elem_c", "elem_J", "elem_H" (maybe compiled)
+    c_sx: ca.Function  # elem_c, interpreted: it keeps its derivatives
+    J_triplets: tuple[np.ndarray, np.ndarray]
+    H_triplets: tuple[np.ndarray, np.ndarray]
+    nv: int
+    nc: int
+    n_dyn: int
+    nD: int
+
+
+def _element_constraints(problem: Problem, grid: Grid, co: CollocationData, fs: float, jit: bool) -> _ElementConstraints:
+    """Collocation residuals, continuity, D(α_j) and the tube of one element."""
+    model = problem.model
+    nx, d = model.nx, grid.degree
+    legendre = grid.scheme == "legendre"
+    Cm, Dm = co.C, co.Dc
     nv = nx * (d + 2) + 2
     v = ca.SX.sym("v", nv)
     q = ca.SX.sym("q", 1 + 2 * d)
@@ -427,8 +433,7 @@ def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False) -> T
     n_dyn = nx * (d + 1)
     D_args = [Xc_e[j][3:] for j in range(d)] + ([Xe[3:]] if legendre else [])
     parts_e += [model.D(a) for a in D_args]
-    nD = len(D_args)
-    if tube:
+    if problem.mode == "tube":
         parts_e += [ca.sumsqr(Xc_e[j][0:2] - q[1 + 2 * j : 3 + 2 * j]) for j in range(d)]
     c_e = ca.vertcat(*parts_e)
     nc = c_e.numel()
@@ -437,19 +442,20 @@ def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False) -> T
     H_e = ca.triu(ca.hessian(ca.dot(lam_e, c_e), v)[0])
     # common subexpressions merged (the same values, bit for bit): on the benchmark grid
     # 18 % fewer instructions in the Hessian, 36 % in the Jacobian, 33 % in c
-    elem_funs = {
+    funs = {
         "elem_c": ca.Function("elem_c", [v, q], [ca.cse(c_e)]),
         "elem_J": ca.Function("elem_J", [v, q], [ca.cse(ca.vertcat(*J_e.nonzeros()))]),
         "elem_H": ca.Function("elem_H", [v, q, lam_e], [ca.cse(ca.vertcat(*H_e.nonzeros()))]),
     }
-    f_c_sx = elem_funs["elem_c"]  # keeps its derivatives (nlpsol differentiates the nlp's g)
+    c_sx = funs["elem_c"]
     if jit:
-        elem_funs = _jit_compile(elem_funs) or elem_funs
-    f_c, f_J, f_H = elem_funs["elem_c"], elem_funs["elem_J"], elem_funs["elem_H"]
-    Jr, Jc = _triplets(J_e.sparsity())
-    Hr, Hc = _triplets(H_e.sparsity())
+        funs = _jit_compile(funs) or funs
+    return _ElementConstraints(funs, c_sx, _triplets(J_e.sparsity()), _triplets(H_e.sparsity()), nv, nc, n_dyn, len(D_args))
 
-    # indices of each element's v in w: (nv, Ne)
+
+def _element_index_map(lay: Layout, grid: Grid, nv: int) -> np.ndarray:
+    """V_idx (nv, Ne): where each element's v sits in w (see :class:`Layout`)."""
+    nx, d, Ne, K, m = lay.nx, lay.d, lay.Ne, lay.K, grid.elements
     e_idx = np.arange(Ne)
     base_c, base_u = K * nx, K * nx + Ne * d * nx
     V_idx = np.empty((nv, Ne), dtype=np.int64)
@@ -458,19 +464,40 @@ def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False) -> T
         V_idx[nx * (1 + j) : nx * (2 + j)] = base_c + (e_idx[None, :] * d + j) * nx + np.arange(nx)[:, None]
     V_idx[nx * (d + 1) : nx * (d + 2)] = (e_idx[None, :] + 1) * nx + np.arange(nx)[:, None]
     V_idx[nx * (d + 2) :] = base_u + (e_idx[None, :] // m) * 2 + np.arange(2)[:, None]
-    Q = np.zeros((1 + 2 * d, Ne))
-    Q[0] = h
-    if p_ref_c is not None:
-        Q[1:] = p_ref_c.reshape(Ne, 2 * d).T
+    return V_idx
 
-    # ---- global SX part: objective, exact/point conditions, |H| ≤ Hmax
+
+@dataclass(frozen=True)
+class _GlobalTerms:
+    """The objective and the few constraints coupling many elements, SX of w, with their
+    derivative Functions and sparsity."""
+
+    ws: ca.SX
+    energy: ca.SX
+    track: ca.SX
+    blocks: list[tuple[str, ca.SX, np.ndarray, np.ndarray]]  # (name, g, lbg, ubg)
+    f: ca.Function
+    grad_f: ca.Function
+    g: ca.Function
+    J: ca.Function
+    H: ca.Function
+    J_triplets: tuple[np.ndarray, np.ndarray]
+    H_triplets: tuple[np.ndarray, np.ndarray]
+    ng: int
+
+
+def _global_terms(problem: Problem, grid: Grid, lay: Layout, co: CollocationData, fs: float,
+                  p_ref_c: np.ndarray | None, p_ref_m: np.ndarray | None) -> _GlobalTerms:
+    """Objective (energy, penalty), exact/point conditions and |H| ≤ Hmax."""
+    sc = problem.params.scales
+    m, K = grid.elements, lay.K
     ws = ca.SX.sym("w", lay.n_w)
     Xm, Xc, U = lay.unpack(ws)
-    hk = T / grid.N
+    hk = problem.T_nd / grid.N
     energy = hk * fs**2 * ca.sumsqr(U)
     track = ca.SX(0)
     if problem.mode == "penalty":
-        quad = np.kron(h, Bm)  # h_e B_j, element-major like the rows of Xc
+        quad = np.kron(co.h, co.B)  # h_e B_j, element-major like the rows of Xc
         err2 = ca.sum2((Xc[:, 0:2] - ca.DM(p_ref_c)) ** 2)
         track = problem.weight * ca.dot(err2, ca.DM(quad))
     f_expr = energy + track
@@ -493,17 +520,35 @@ def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False) -> T
     sigma = ca.SX.sym("sigma")
     Jg = ca.jacobian(g_glob, ws)
     Hg = ca.triu(ca.hessian(sigma * f_expr + ca.dot(lam_glob, g_glob), ws)[0])
-    f_fun = ca.Function("f", [ws], [f_expr])
-    gradf_fun = ca.Function("gradf", [ws], [f_expr, ca.gradient(f_expr, ws)])
-    gg_fun = ca.Function("g_glob", [ws], [g_glob])
-    Jg_fun = ca.Function("J_glob", [ws], [ca.vertcat(*Jg.nonzeros()) if Jg.nnz() else ca.SX(0, 1)])
-    Hg_fun = ca.Function("H_glob", [ws, sigma, lam_glob], [ca.vertcat(*Hg.nonzeros()) if Hg.nnz() else ca.SX(0, 1)])
-    Jgr, Jgc = _triplets(Jg.sparsity())
-    Hgr, Hgc = _triplets(Hg.sparsity())
+    return _GlobalTerms(
+        ws=ws,
+        energy=energy,
+        track=track,
+        blocks=glob,
+        f=ca.Function("f", [ws], [f_expr]),
+        grad_f=ca.Function("gradf", [ws], [f_expr, ca.gradient(f_expr, ws)]),
+        g=ca.Function("g_glob", [ws], [g_glob]),
+        J=ca.Function("J_glob", [ws], [ca.vertcat(*Jg.nonzeros()) if Jg.nnz() else ca.SX(0, 1)]),
+        H=ca.Function("H_glob", [ws, sigma, lam_glob], [ca.vertcat(*Hg.nonzeros()) if Hg.nnz() else ca.SX(0, 1)]),
+        J_triplets=_triplets(Jg.sparsity()),
+        H_triplets=_triplets(Hg.sparsity()),
+        ng=ng_glob,
+    )
 
-    # ---- assemble the MX NLP and its derivatives
+
+def _assemble(lay: Layout, el: _ElementConstraints, gl: _GlobalTerms, V_idx: np.ndarray, Q: np.ndarray
+              ) -> tuple[dict[str, ca.MX], dict[str, ca.Function]]:
+    """The MX NLP {x, f, g} and its derivatives (grad_f, jac_g, hess_lag): element blocks
+    mapped over the elements and summed into the global sparse matrices."""
+    Ne, nc, nv = lay.Ne, el.nc, el.nv
+    e_idx = np.arange(Ne)
+    f_c, f_J, f_H = el.functions["elem_c"], el.functions["elem_J"], el.functions["elem_H"]
+    Jr, Jc = el.J_triplets
+    Hr, Hc = el.H_triplets
+    Jgr, Jgc = gl.J_triplets
+    Hgr, Hgc = gl.H_triplets
     ng_el = nc * Ne
-    ng = ng_el + ng_glob
+    ng = ng_el + gl.ng
     x = ca.MX.sym("x", lay.n_w)
     p = ca.MX.sym("p", 0, 1)
     lam_f = ca.MX.sym("lam_f")
@@ -511,13 +556,13 @@ def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False) -> T
     Vx = ca.reshape(x[V_idx.T.ravel().tolist()], nv, Ne)
     Qd = ca.DM(Q)
     par = ("serial", 1)  # measured: 'thread' with 2 threads was slower on 2 cores
-    g_mx = ca.vertcat(ca.vec(f_c_sx.map(Ne, *par)(Vx, Qd)), gg_fun(x))
-    g_fast = ca.vertcat(ca.vec(f_c.map(Ne, *par)(Vx, Qd)), gg_fun(x)) if f_c is not f_c_sx else g_mx
+    g_mx = ca.vertcat(ca.vec(el.c_sx.map(Ne, *par)(Vx, Qd)), gl.g(x))
+    g_fast = ca.vertcat(ca.vec(f_c.map(Ne, *par)(Vx, Qd)), gl.g(x)) if f_c is not el.c_sx else g_mx
     # Jacobian: element rows e·nc + r, columns V_idx[c, e]
     rows = np.concatenate([(e_idx[None, :] * nc + Jr[:, None]).ravel(order="F"), ng_el + Jgr])
     cols = np.concatenate([V_idx[Jc, :].ravel(order="F"), Jgc])
     spJ, AJ = _assembly(ng, lay.n_w, rows, cols)
-    J_nz = ca.vertcat(ca.vec(f_J.map(Ne, *par)(Vx, Qd)), Jg_fun(x))
+    J_nz = ca.vertcat(ca.vec(f_J.map(Ne, *par)(Vx, Qd)), gl.J(x))
     jac_g = ca.Function("jac_g", [x, p], [g_fast, ca.MX(spJ, ca.mtimes(AJ, J_nz))], ["x", "p"], ["g", "jac_g_x"])
     # Hessian (upper triangle): local (i, j) → global (min, max) of V_idx
     gi, gj = V_idx[Hr, :], V_idx[Hc, :]
@@ -525,24 +570,33 @@ def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False) -> T
     cols = np.concatenate([np.maximum(gi, gj).ravel(order="F"), np.maximum(Hgr, Hgc)])
     spH, AH = _assembly(lay.n_w, lay.n_w, rows, cols)
     lam_el = ca.reshape(lam_g[0:ng_el], nc, Ne)
-    H_nz = ca.vertcat(ca.vec(f_H.map(Ne, *par)(Vx, Qd, lam_el)), Hg_fun(x, lam_f, lam_g[ng_el:]))
+    H_nz = ca.vertcat(ca.vec(f_H.map(Ne, *par)(Vx, Qd, lam_el)), gl.H(x, lam_f, lam_g[ng_el:]))
     hess_lag = ca.Function(
         "hess_lag", [x, p, lam_f, lam_g], [ca.MX(spH, ca.mtimes(AH, H_nz))], ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]
     )
-    grad_f = ca.Function("grad_f", [x, p], list(gradf_fun(x)), ["x", "p"], ["f", "grad_f_x"])
+    grad_f = ca.Function("grad_f", [x, p], list(gl.grad_f(x)), ["x", "p"], ["f", "grad_f_x"])
+    nlp = {"x": x, "f": gl.f(x), "g": g_mx}
+    return nlp, {"grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess_lag}
 
-    # ---- bounds
-    lbg_parts = [np.zeros(n_dyn), np.full(nD, problem.delta)]
-    ubg_parts = [np.zeros(n_dyn), np.full(nD, np.inf)]
+
+def _bounds(problem: Problem, grid: Grid, lay: Layout, el: _ElementConstraints, gl: _GlobalTerms
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, slice]]:
+    """lbx, ubx, lbg, ubg and the names of the blocks of g."""
+    sc = problem.params.scales
+    nx, d, Ne, K = lay.nx, lay.d, lay.Ne, lay.K
+    tube = problem.mode == "tube"
+    lbg_parts = [np.zeros(el.n_dyn), np.full(el.nD, problem.delta)]
+    ubg_parts = [np.zeros(el.n_dyn), np.full(el.nD, np.inf)]
     eps2 = (problem.eps_um / sc.length_um) ** 2 if tube else 0.0
     if tube:
         lbg_parts.append(np.full(d, -np.inf))
         ubg_parts.append(np.full(d, eps2))
-    lbg = np.concatenate([np.tile(np.concatenate(lbg_parts), Ne)] + [b[2] for b in glob])
-    ubg = np.concatenate([np.tile(np.concatenate(ubg_parts), Ne)] + [b[3] for b in glob])
+    lbg = np.concatenate([np.tile(np.concatenate(lbg_parts), Ne)] + [b[2] for b in gl.blocks])
+    ubg = np.concatenate([np.tile(np.concatenate(ubg_parts), Ne)] + [b[3] for b in gl.blocks])
+    ng_el = el.nc * Ne
     g_blocks = {"elements": slice(0, ng_el)}
     off = ng_el
-    for name, expr, _, _ in glob:
+    for name, expr, _, _ in gl.blocks:
         g_blocks[name] = slice(off, off + expr.numel())
         off += expr.numel()
     lim = math.pi - problem.alpha_margin_rad
@@ -561,31 +615,61 @@ def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False) -> T
     lo_c[:, 3:], hi_c[:, 3:] = -lim, lim
     lo_u = np.full((grid.N, 2), -np.inf)
     hi_u = np.full((grid.N, 2), np.inf)
+    return lay.pack(lo_m, lo_c, lo_u), lay.pack(hi_m, hi_c, hi_u), lbg, ubg, g_blocks
 
+
+def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False) -> Transcription:
+    """Build the NLP of ``problem`` on ``grid`` (see :class:`Layout` for w).
+
+    The constraints of each element (collocation residuals, continuity, D(α_j), the
+    tube) are one small SX Function of the element's own unknowns, mapped over the
+    elements; its Jacobian and the Hessian of its Lagrangian are taken per element and
+    summed into the global sparse matrices, so evaluation and build costs grow linearly
+    in the number of elements. The few global terms (objective, exact/point conditions,
+    |H| ≤ Hmax) are SX of w. ``jit`` compiles the element Functions with JIT_COMPILER
+    (on the benchmark grid 6x less time in function evaluations, 2-3 s more to build;
+    bit-identical values); without a working compiler it logs one warning line and
+    builds without jit. Every element Function has its common subexpressions merged.
+
+    Steps: the collocation grid and coefficients, one element's constraints, the index
+    map of every element's unknowns in w, the global terms, the assembly, the bounds.
+    """
+    t_start = time.perf_counter()
+    lay = Layout(nx=problem.model.nx, K=grid.n_elements + 1, Ne=grid.n_elements, d=grid.degree, N=grid.N)
+    co = _collocation(problem, grid)
+    fs = field_scale_for(problem)
+    p_ref_c = p_ref_m = None
+    if problem.path is not None:
+        pf = problem.path.functions(problem.params.scales)
+        p_ref_c = np.array(pf.p.map(co.t_colloc.size)(co.t_colloc.reshape(1, -1))).T  # Ne·d × 2
+        p_ref_m = np.array(pf.p.map(co.mesh.size)(co.mesh.reshape(1, -1))).T  # K × 2
+    el = _element_constraints(problem, grid, co, fs, jit)
+    V_idx = _element_index_map(lay, grid, el.nv)
+    Q = np.zeros((1 + 2 * grid.degree, lay.Ne))
+    Q[0] = co.h
+    if p_ref_c is not None:
+        Q[1:] = p_ref_c.reshape(lay.Ne, 2 * grid.degree).T
+    gl = _global_terms(problem, grid, lay, co, fs, p_ref_c, p_ref_m)
+    nlp, derivatives = _assemble(lay, el, gl, V_idx, Q)
+    lbx, ubx, lbg, ubg, g_blocks = _bounds(problem, grid, lay, el, gl)
     return Transcription(
         problem=problem,
         grid=grid,
         layout=lay,
-        nlp={"x": x, "f": f_fun(x), "g": g_mx},
-        derivatives={"grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess_lag},
-        element_functions={"c": f_c, "J": f_J, "H": f_H},
-        lbx=lay.pack(lo_m, lo_c, lo_u),
-        ubx=lay.pack(hi_m, hi_c, hi_u),
+        nlp=nlp,
+        derivatives=derivatives,
+        element_functions={"c": el.functions["elem_c"], "J": el.functions["elem_J"], "H": el.functions["elem_H"]},
+        lbx=lbx,
+        ubx=ubx,
         lbg=lbg,
         ubg=ubg,
-        tau=tau,
-        C=Cm,
-        Dc=Dm,
-        B=Bm,
-        mesh=mesh,
-        h=h,
-        t_colloc=t_colloc,
+        **{f.name: getattr(co, f.name) for f in fields(CollocationData)},
         field_scale=fs,
         p_ref_colloc=p_ref_c,
         p_ref_mesh=p_ref_m,
         g_blocks=g_blocks,
-        element_layout={"n_dyn": n_dyn, "nD": nD, "nc": nc, "tube": tube},
-        energy_expr=ca.Function("energy", [ws], [energy]),
-        track_expr=ca.Function("track", [ws], [track]),
+        element_layout={"n_dyn": el.n_dyn, "nD": el.nD, "nc": el.nc, "tube": problem.mode == "tube"},
+        energy_function=ca.Function("energy", [gl.ws], [gl.energy]),
+        tracking_function=ca.Function("track", [gl.ws], [gl.track]),
         build_time_s=time.perf_counter() - t_start,
     )

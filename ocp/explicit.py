@@ -301,6 +301,8 @@ def track(
         success=status == "completed",
         control="continuous",
         p_ref=p_ref,
+        path=path,
+        T_s=T,
         energy_mT2_s=energy,
         stats={},
     )
@@ -308,7 +310,6 @@ def track(
         {
             "t_stop_s": t_stop * sc.time_s,
             "t_stop_tau": t_stop,
-            "T_s": T,
             "event": None if status in ("completed", "integrator_failed") else status,
             "message": message,
             "wall_time_s": wall,
@@ -324,7 +325,6 @@ def track(
             "D_stop": float(D[-1]),
             "max_abs_alpha_rad": float(np.max(np.abs(Z_phys[:, 3:]))),
             "theta0_rad": float(z0[2]),
-            "path": path.to_dict(),
             "options": {
                 "D_min": options.D_min,
                 "H_max_mT": options.H_max_mT,

@@ -8,7 +8,9 @@ in μm, times in s, fields in mT, D in units of D₀ (see :mod:`models.units`).
 * :func:`timeseries`: θ, α₁, α₂; H∥, H⊥; Hx, Hy against time (paper, Figs. 6, 8, 10).
 * :func:`D_map`: D(α₁, α₂) over (−π, π)² with its zero at the origin (paper, Fig. 3).
 * :func:`animate`: a GIF of the swimmer moving along the path.
-* :func:`joint_positions`: the joints of the swimmer for states Z (shared helper).
+
+The reference path and horizon are the Solution's own (``sol.path``, ``sol.horizon_s``);
+the swimmer's geometry is ``models.swimmer.joint_positions``.
 """
 
 from __future__ import annotations
@@ -24,8 +26,8 @@ from matplotlib.animation import FuncAnimation, PillowWriter
 from matplotlib.figure import Figure
 
 from models.params import SwimmerParams
-from models.swimmer import build_model
-from ocp.paths import Path, SpeedProfile, Wavy, path_from_dict
+from models.swimmer import build_model, joint_positions
+from ocp.paths import Path, SpeedProfile, Wavy
 
 PATH_COLOUR: str = "tab:blue"
 """Reference path (the paper draws it in blue)."""
@@ -43,43 +45,6 @@ PATH_ZORDER: int = 5
 """Draw the reference above the swimmer so that short paths stay visible."""
 
 
-def joint_positions(params: SwimmerParams, Z: np.ndarray) -> np.ndarray:
-    """Joint positions in μm of states Z (physical: x, y μm; angles rad).
-
-    Args:
-        params: the swimmer (segment length ℓ, number of links).
-        Z: one state (n+2,) or several (K, n+2).
-
-    Returns:
-        (n+1, 2) for one state or (K, n+1, 2): the free end of S1 (x, y) first, then
-        each joint, then the free end of the last segment.
-    """
-    z = np.asarray(Z, dtype=float)
-    single = z.ndim == 1
-    z = np.atleast_2d(z)
-    if z.shape[1] != params.n_states:
-        raise ValueError(f"Z must have {params.n_states} columns, got {z.shape[1]}")
-    angles = z[:, 2:3] + np.concatenate([np.zeros((z.shape[0], 1)), np.cumsum(z[:, 3:], axis=1)], axis=1)
-    steps = params.length_um * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
-    pts = np.concatenate([z[:, None, 0:2], z[:, None, 0:2] + np.cumsum(steps, axis=1)], axis=1)
-    return pts[0] if single else pts
-
-
-def _solution_path(sol: Any) -> Path | None:
-    desc = getattr(sol, "stats", {}).get("path") if hasattr(sol, "stats") else None
-    if not desc:
-        return None
-    try:
-        return path_from_dict(desc)
-    except ValueError:
-        return None
-
-
-def _horizon_s(sol: Any) -> float:
-    T = sol.stats.get("T_s") if hasattr(sol, "stats") else None
-    return float(T) if T else float(sol.t[-1])
-
-
 def _draw_swimmer(ax: Any, params: SwimmerParams, z: np.ndarray, alpha: float = 1.0, lw: float = 2.0) -> None:
     pts = joint_positions(params, z)
     ax.plot(pts[:, 0], pts[:, 1], "-", color=SWIMMER_COLOUR, lw=lw, alpha=alpha, solid_capstyle="round")
@@ -88,7 +53,7 @@ def _draw_swimmer(ax: Any, params: SwimmerParams, z: np.ndarray, alpha: float = 
 
 
 def _draw_reference(ax: Any, sol: Any, t_now: float, path: Path | None) -> None:
-    T = _horizon_s(sol)
+    T = sol.horizon_s
     if path is not None:
         t_done = np.linspace(0.0, t_now, DENSE_PATH_POINTS)
         p_done = path.sample(t_done)
@@ -127,7 +92,7 @@ def snapshots(
     if ax is None:
         ax = fig.add_subplot(1, 1, 1)
     t_now = float(sol.t[-1]) if t_now_s is None else float(t_now_s)
-    path = _solution_path(sol)
+    path = sol.path
     _draw_reference(ax, sol, t_now, path)
     shown = sol.t <= t_now + 1e-15 * max(1.0, abs(t_now))
     if show_trajectory:
@@ -239,11 +204,11 @@ def animate(
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
     fig, ax = plt.subplots(figsize=(5.0, 4.0))
-    path = _solution_path(sol)
+    path = sol.path
     # fixed limits: everything that will be drawn
     pts = joint_positions(sol.params, sol.Z).reshape(-1, 2)
     if path is not None:
-        pts = np.vstack([pts, path.sample(np.linspace(0.0, _horizon_s(sol), DENSE_PATH_POINTS))])
+        pts = np.vstack([pts, path.sample(np.linspace(0.0, sol.horizon_s, DENSE_PATH_POINTS))])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     pad = 0.05 * float(np.max(hi - lo)) + 1e-9
     times = np.linspace(float(sol.t[0]), float(sol.t[-1]), int(n_frames))
@@ -266,4 +231,4 @@ def animate(
     return fig
 
 
-__all__ = ["joint_positions", "snapshots", "timeseries", "D_map", "animate"]
+__all__ = ["snapshots", "timeseries", "D_map", "animate"]

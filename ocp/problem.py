@@ -28,7 +28,7 @@ from typing import Literal
 import numpy as np
 
 from models.params import SwimmerParams
-from models.swimmer import SwimmerModel, build_model
+from models.swimmer import SwimmerModel, as_model
 from models.validation import real_number
 from ocp.paths import Path
 
@@ -50,7 +50,9 @@ class Problem:
     """An energy-optimal steering problem (physical units).
 
     Attributes:
-        params: the swimmer.
+        params: the swimmer: its SwimmerParams, or its already built SwimmerModel (then
+            ``params`` holds the model's parameters and :attr:`model` is that model; build
+            the model once per run and hand it to every Problem of the run).
         path: reference path (μm, s), or None for point-to-point.
         T_s: horizon (s), > 0.
         mode: "exact", "tube", "penalty" or "point".
@@ -64,9 +66,11 @@ class Problem:
         theta0_rad: initial orientation (rad), or None for a free orientation.
         Z0: initial state (x μm, y μm, θ rad, α rad …); default the rest shape at the
             path's start (or at the origin in point mode) with θ = theta0_rad (0 if free).
+        model: the swimmer's CasADi Functions (derived from ``params``, not an argument;
+            ``dataclasses.replace`` rebuilds it unless given ``params=problem.model``).
     """
 
-    params: SwimmerParams
+    params: SwimmerParams | SwimmerModel
     path: Path | None
     T_s: float
     mode: Mode = "penalty"
@@ -79,10 +83,14 @@ class Problem:
     rest_at_end: bool = False
     theta0_rad: float | None = 0.0
     Z0: tuple[float, ...] | None = field(default=None)
+    model: SwimmerModel = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.params, SwimmerParams):
-            raise ValueError(f"params must be a SwimmerParams, got {type(self.params).__name__}")
+        if not isinstance(self.params, (SwimmerParams, SwimmerModel)):
+            raise ValueError(f"params must be a SwimmerParams or a SwimmerModel, got {type(self.params).__name__}")
+        model = as_model(self.params, "params")
+        object.__setattr__(self, "model", model)
+        object.__setattr__(self, "params", model.params)
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
         T = real_number("T_s", self.T_s)
@@ -162,11 +170,6 @@ class Problem:
         object.__setattr__(self, "Z0", z)
 
     # ---- derived ------------------------------------------------------------------
-    @cached_property
-    def model(self) -> SwimmerModel:
-        """The swimmer's CasADi Functions (built once per Problem)."""
-        return build_model(self.params)
-
     @cached_property
     def max_reachable_D(self) -> float:
         """Largest D(α) (units D₀) on a grid of the allowed box |α_i| ≤ π − margin."""

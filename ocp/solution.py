@@ -1,19 +1,17 @@
-"""The Solution record shared by every method (explicit tracking, collocation, linear).
+"""The Solution record shared by every method (explicit tracking, collocation, linear, …).
 
 Physical units throughout (s, μm, rad, mT). A Solution holds the time grid, the states
 at its times, the body-frame field (row k applied on [t_k, t_{k+1}) for piecewise
-constant fields, the sampled value for continuous ones), the reference path on the
-grid, figures of merit and solver statistics. It saves itself as ``STEM.csv`` (the
-trajectory, columns ``t,x,y,theta,alpha1,…,H_par,H_perp,Hx,Hy``) and ``STEM.json``
-(everything else), each written atomically, and loads back.
+constant fields, the sampled value for continuous ones), the reference path and horizon
+of its problem, figures of merit and solver statistics. It saves itself as ``STEM.csv``
+(the trajectory, columns ``t,x,y,theta,alpha1,…,H_par,H_perp,Hx,Hy``) and ``STEM.json``
+(everything else, the path as its dict), each written atomically, and loads back.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 from typing import Any
@@ -21,53 +19,28 @@ from typing import Any
 import numpy as np
 
 from models.params import SwimmerParams
+from ocp.files import atomic_write_text, jsonable, to_json
+from ocp.paths import Path, path_from_dict
 
-SOLUTION_FORMAT_VERSION: int = 1
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder, then rename."""
-    target = FsPath(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+SOLUTION_FORMAT_VERSION: int = 2
+"""Version 2 adds the path and the horizon (version 1 files still load: without them)."""
+STATS_IN_SUMMARY: tuple[str, ...] = (
+    "iterations",
+    "objective",
+    "wall_time_s",
+    "return_status",
+    "hint",
+    "init",
+    "resim_error_um",
+    "resim_error_ell",
+    "resim_status",
+)
+"""Statistics copied into :meth:`Solution.summary` (None where a method has none)."""
 
 
-def _jsonable(value: Any) -> Any:
-    """Numpy scalars/arrays to plain Python; non-finite floats to None."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, (np.floating, float)):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
-
-
-def to_json(data: dict[str, Any]) -> str:
-    """JSON text of ``data`` (numpy converted, NaN/inf as null), indented."""
-    return json.dumps(_jsonable(data), indent=2, sort_keys=False) + "\n"
-
-
-@dataclass
+@dataclass(kw_only=True)
 class Solution:
-    """A trajectory with its fields, from any method.
+    """A trajectory with its fields, from any method (construct with keywords).
 
     Attributes:
         method: "explicit", "ocp", "linear", …
@@ -75,16 +48,20 @@ class Solution:
         t: times (s), shape (K,).
         Z: states (K, n+2): x, y in μm, angles in rad.
         H: body-frame field (K, 2) in mT: (H∥, H⊥).
-        p_ref: reference positions (K, 2) in μm, or None.
         D: D(α) along Z, nondimensional (units D₀), shape (K,).
         status: "completed", "Solve_Succeeded", an event name, "interrupted", …
-        success: whether the method reached what it was asked.
+        success: whether the method reached what it was asked (decided by the method).
         control: "piecewise_constant" or "continuous" (how to read H between times).
+        p_ref: reference positions (K, 2) in μm, or None.
+        path: the problem's reference path, or None (point-to-point, linear steering).
+        T_s: the problem's horizon (s), or None (then the last time is the horizon).
         energy_mT2_s: ∫|H|² dt in mT²·s.
         stats: solver statistics and figures of merit (JSON-serialisable).
         collocation: optional collocation data to sample between grid points:
             {"tau": (d+1,) local points in [0, 1] starting with 0,
-             "Xc": (N, d+1, n+2) nondimensional states at those points}.
+             "Xc": (Ne, d+1, n+2) nondimensional states at those points of each of the
+             Ne = len(t) − 1 collocation elements (the element's start first),
+             "scheme": the collocation scheme}.
     """
 
     method: str
@@ -97,11 +74,20 @@ class Solution:
     success: bool
     control: str = "piecewise_constant"
     p_ref: np.ndarray | None = None
+    path: Path | None = None
+    T_s: float | None = None
     energy_mT2_s: float = float("nan")
     stats: dict[str, Any] = field(default_factory=dict)
     collocation: dict[str, Any] | None = None
 
     # ---- derived quantities -------------------------------------------------------
+    @property
+    def horizon_s(self) -> float:
+        """The problem's horizon T_s (s), or the last time when it has none."""
+        if self.T_s is not None:
+            return float(self.T_s)
+        return float(self.t[-1]) if len(self.t) else float("nan")
+
     @property
     def H_lab(self) -> np.ndarray:
         """(Hx, Hy) in mT: the body-frame field rotated by θ(t_k)."""
@@ -131,23 +117,23 @@ class Solution:
     @property
     def min_D(self) -> float:
         """min D along the trajectory (units D₀)."""
-        return float(np.nanmin(self.D)) if len(self.D) else float("nan")
+        return float(np.nanmin(self.D)) if np.any(np.isfinite(self.D)) else float("nan")
 
     def summary(self) -> dict[str, Any]:
-        """Figures of merit, JSON-ready (the keys of results/NAME/summary.json)."""
-        out = {
+        """Figures of merit, JSON-ready (the per-method entries of results/NAME/summary.json)."""
+        out: dict[str, Any] = {
+            "method": self.method,
             "status": self.status,
             "success": bool(self.success),
+            "control": self.control,
             "energy_mT2_s": self.energy_mT2_s,
             "max_field_mT": self.max_field_mT,
             "max_tracking_error_um": self.max_tracking_error_um,
             "min_D": self.min_D,
             "t_end_s": float(self.t[-1]) if len(self.t) else float("nan"),
         }
-        for key in ("iterations", "objective", "wall_time_s", "resim_error_um", "resim_error_ell"):
-            if key in self.stats:
-                out[key] = self.stats[key]
-        return _jsonable(out)
+        out.update({key: self.stats.get(key) for key in STATS_IN_SUMMARY})
+        return jsonable(out)
 
     # ---- sampling -----------------------------------------------------------------
     def sample(self, t_s: np.ndarray) -> np.ndarray:
@@ -195,6 +181,8 @@ class Solution:
             "status": self.status,
             "success": self.success,
             "control": self.control,
+            "path": None if self.path is None else self.path.to_dict(),
+            "T_s": self.T_s,
             "energy_mT2_s": self.energy_mT2_s,
             "summary": self.summary(),
             "stats": self.stats,
@@ -224,6 +212,7 @@ class Solution:
         p_ref = None if meta.get("p_ref_um") is None else np.asarray(meta["p_ref_um"], dtype=float)
         D = np.asarray([np.nan if d is None else d for d in meta["D"]], dtype=float)
         energy = meta.get("energy_mT2_s")
+        path = None if meta.get("path") is None else path_from_dict(meta["path"])
         return cls(
             method=meta["method"],
             params=params,
@@ -235,6 +224,8 @@ class Solution:
             success=bool(meta["success"]),
             control=meta.get("control", "piecewise_constant"),
             p_ref=p_ref,
+            path=path,
+            T_s=meta.get("T_s"),
             energy_mT2_s=float("nan") if energy is None else float(energy),
             stats=meta.get("stats", {}),
             collocation=meta.get("collocation"),

@@ -2,27 +2,25 @@
 result by re-simulating its fields with CVODES.
 
 ``solve`` returns a :class:`ocp.solution.Solution` (method "ocp", piecewise-constant
-fields) whatever Ipopt reports: on failure it carries the last iterate, ``success`` is
-False and ``status`` is Ipopt's return status, with a one-sentence hint in
-``stats["hint"]`` (see ``FAILURE_HINTS``). ``success`` accepts "Solve_Succeeded" and
-"Solved_To_Acceptable_Level" (see ``ACCEPTED_STATUSES``).
+fields) whatever Ipopt reports. The solver decides ``status`` and ``success`` once
+(:func:`ipopt_outcome`): success for "Solve_Succeeded" and "Solved_To_Acceptable_Level"
+(``ACCEPTED_STATUSES``); on failure the Solution carries the last iterate, ``status`` is
+Ipopt's return status and ``stats["hint"]`` says what to try (``FAILURE_HINTS``).
 
-Ctrl-C (SIGINT) during Ipopt is honoured at the next iteration: for the duration of the
-Ipopt call (main thread only) SIGINT sets a flag that the iteration callback turns into a
-stop request; ``solve`` then returns the last iterate with status ``"interrupted"``
+Ctrl-C (SIGINT) or SIGTERM during Ipopt is honoured at the next iteration: for the
+duration of the Ipopt call (main thread only) the signal is recorded instead of acting
+(:func:`ocp.interrupts.stop_signals_deferred`) and the iteration callback turns it into
+a stop request; ``solve`` then returns the last iterate with status ``"interrupted"``
 (Ipopt's own status, "User_Requested_Stop", stays in ``stats["return_status"]``).
 """
 
 from __future__ import annotations
 
-import contextlib
 import math
-import signal
-import threading
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import MISSING, asdict, dataclass, fields
-from types import FrameType, MappingProxyType
+from types import MappingProxyType
 from typing import Any
 
 import casadi as ca
@@ -30,6 +28,7 @@ import numpy as np
 
 from models.simulate import simulate_nd
 from ocp.collocation import Grid, Transcription, transcribe
+from ocp.interrupts import stop_signals_deferred
 from ocp.problem import Problem
 from ocp.solution import Solution
 
@@ -42,13 +41,14 @@ RESIM_RTOL: float = 1e-10
 RESIM_ATOL: float = 1e-12
 """CVODES absolute tolerance of the re-simulation (ℓ, rad)."""
 INIT_KINDS: tuple[str, ...] = ("rest", "explicit", "cascade")
+"""The named initial guesses."""
 JIT_AUTO_ELEMENTS: int = 200
 """With jit="auto", compile the element Functions from this many collocation elements on:
 measured break-even of the 1.3-1.9 s compile against the evaluation time saved lies
 between 100 and 200 elements (benchmark problem, 2 cores)."""
 INTERRUPTED_STATUS: str = "interrupted"
-"""``Solution.status`` of a solve stopped by Ctrl-C (SIGINT)."""
-INTERRUPTED_HINT: str = "stopped by Ctrl-C (SIGINT): the last iterate is saved, it is not a solution"
+"""``Solution.status`` of a solve stopped by Ctrl-C (SIGINT) or SIGTERM."""
+INTERRUPTED_HINT: str = "stopped by Ctrl-C or SIGTERM: the last iterate is saved, it is not a solution"
 FAILURE_HINTS: Mapping[str, str] = MappingProxyType(
     {
         "Infeasible_Problem_Detected": (
@@ -133,7 +133,7 @@ class IpoptOptions:
         return {"ipopt": ip, "print_time": False}
 
 
-# ---- outcome, hints, interruption ---------------------------------------------------------
+# ---- outcome, hints --------------------------------------------------------------------
 def failure_hint(status: str) -> str:
     """The hint for an Ipopt return status ("" for the accepted ones)."""
     if status in ACCEPTED_STATUSES:
@@ -143,47 +143,35 @@ def failure_hint(status: str) -> str:
     return FAILURE_HINTS.get(status, GENERIC_HINT)
 
 
-def ipopt_outcome(return_status: str, interrupted: bool = False) -> dict[str, Any]:
-    """The outcome entries of ``Solution.stats`` for Ipopt's ``return_status``.
+@dataclass(frozen=True)
+class Outcome:
+    """What the solver decides from Ipopt's return status, once.
 
-    ``success`` only for an accepted status of a run that was not interrupted; ``status``
-    is what the Solution reports (Ipopt's status, or "interrupted"); ``hint`` is
-    :func:`failure_hint` of it.
+    Attributes:
+        return_status: Ipopt's status.
+        status: the Solution's status (Ipopt's, or "interrupted").
+        success: an accepted status of a run that was not interrupted.
+        interrupted: stopped by Ctrl-C or SIGTERM.
+        hint: :func:`failure_hint` of ``status`` ("" on success).
     """
+
+    return_status: str
+    status: str
+    success: bool
+    interrupted: bool
+    hint: str
+
+
+def ipopt_outcome(return_status: str, interrupted: bool = False) -> Outcome:
+    """The :class:`Outcome` of Ipopt's ``return_status``."""
     status = INTERRUPTED_STATUS if interrupted else return_status
-    return {
-        "return_status": return_status,
-        "status": status,
-        "success": (not interrupted) and return_status in ACCEPTED_STATUSES,
-        "interrupted": bool(interrupted),
-        "hint": failure_hint(status),
-    }
-
-
-class _StopFlag:
-    """Set by the SIGINT handler of one solve; read by its iteration callback."""
-
-    def __init__(self) -> None:
-        self.requested = False
-
-
-@contextlib.contextmanager
-def _sigint_requests_stop(flag: _StopFlag) -> Iterator[bool]:
-    """Within the block SIGINT sets ``flag`` instead of raising KeyboardInterrupt (which
-    Ipopt would not see until it finished by itself). Main thread only (elsewhere nothing
-    is installed); the previous handler is restored on exit. Yields whether installed."""
-    if threading.current_thread() is not threading.main_thread():
-        yield False
-        return
-
-    def handler(signum: int, frame: FrameType | None) -> None:
-        flag.requested = True
-
-    previous = signal.signal(signal.SIGINT, handler)
-    try:
-        yield True
-    finally:
-        signal.signal(signal.SIGINT, previous if previous is not None else signal.SIG_DFL)
+    return Outcome(
+        return_status=return_status,
+        status=status,
+        success=(not interrupted) and return_status in ACCEPTED_STATUSES,
+        interrupted=bool(interrupted),
+        hint=failure_hint(status),
+    )
 
 
 def _check_ipopt_options(ipopt: Any) -> None:
@@ -249,20 +237,25 @@ def _skipped_resimulation(reason: str) -> dict[str, Any]:
 
 class _Progress(ca.Callback):
     """Ipopt iteration callback: every PROGRESS_EVERY iterations, call ``report`` (if
-    any); after each iteration, ask Ipopt to stop when ``stop.requested`` is set."""
+    any); after each iteration, ask Ipopt to stop when ``stop_requests`` is non-empty
+    (the list of :func:`ocp.interrupts.stop_signals_deferred`)."""
 
-    def __init__(
-        self, tr: Transcription, report: Callable[[dict[str, float]], None] | None, stop: _StopFlag | None = None
-    ) -> None:
+    def __init__(self, tr: Transcription, report: Callable[[dict[str, float]], None] | None) -> None:
         ca.Callback.__init__(self)
         self.nx_ = tr.layout.n_w
         self.ng_ = int(tr.lbg.size)
         self.lbg, self.ubg = tr.lbg, tr.ubg
         self.report = report
-        self.stop = stop if stop is not None else _StopFlag()
+        self.stop_requests: list[int] = []
         self.count = 0
         self.t0 = time.perf_counter()
         self.construct("progress", {})
+
+    def restart(self, stop_requests: list[int]) -> None:
+        """Count from zero again, for a new Ipopt run that stops on ``stop_requests``."""
+        self.stop_requests = stop_requests
+        self.count = 0
+        self.t0 = time.perf_counter()
 
     def get_n_in(self) -> int:
         return ca.nlpsol_n_out()
@@ -300,7 +293,7 @@ class _Progress(ca.Callback):
             )
         self.count += 1
         # a nonzero return asks Ipopt to stop (it returns User_Requested_Stop)
-        return [ca.DM(1 if self.stop.requested else 0)]
+        return [ca.DM(1 if self.stop_requests else 0)]
 
 
 def _print_progress(info: dict[str, float]) -> None:
@@ -390,6 +383,8 @@ def _truncated(sol: Solution, keep: np.ndarray) -> Solution:
         status=sol.status,
         success=sol.success,
         control=sol.control,
+        path=sol.path,
+        T_s=sol.T_s,
         collocation=None,
     )
 
@@ -402,6 +397,116 @@ def explicit_guess(problem: Problem) -> Solution:
         raise ValueError("init='explicit' needs a path (point mode has none)")
     # the Problem's model: no second derivation of the swimmer for the guess
     return explicit.track(problem.model, problem.path, problem.T_s, Z0=problem.initial_state)
+
+
+@dataclass
+class _Built:
+    """One transcription with its Ipopt solver, reused by every start tried on it."""
+
+    problem: Problem
+    grid: Grid
+    ipopt: IpoptOptions
+    jit: bool
+    tr: Transcription
+    nlp_solver: ca.Function
+    callback: _Progress
+    build_time_s: float
+    explicit: Solution | None = None  # computed once if asked for
+
+
+def _build(problem: Problem, grid: Grid, ipopt: IpoptOptions, progress: Any, jit: bool) -> _Built:
+    t_build = time.perf_counter()
+    tr = transcribe(problem, grid, jit=jit)
+    _check_transcribed_path(tr)
+    opts = ipopt.nlpsol_options()
+    opts.update(tr.derivatives)
+    report = None if not progress else (_print_progress if progress is True else progress)
+    cb = _Progress(tr, report)
+    opts["iteration_callback"] = cb
+    nlp_solver = _build_solver(tr, opts, ipopt)
+    return _Built(problem, grid, ipopt, jit, tr, nlp_solver, cb, time.perf_counter() - t_build)
+
+
+def initial_guess(built: _Built, init: str | Solution) -> tuple[np.ndarray | Solution, dict[str, Any]]:
+    """The decision vector of a start, and what to record about it; for a cascade whose
+    coarse solve was interrupted, that coarse Solution instead (what exists)."""
+    tr, problem = built.tr, built.problem
+    info: dict[str, Any] = {"init": init if isinstance(init, str) else f"solution:{init.method}"}
+    if isinstance(init, Solution):
+        return guess_from_solution(tr, init), info
+    if init == "rest":
+        return rest_guess(tr), info
+    if init == "explicit":
+        if built.explicit is None:
+            built.explicit = explicit_guess(problem)
+        guess = built.explicit
+        info["init_explicit_status"] = guess.status
+        info["init_explicit_t_end_s"] = float(guess.t[-1])
+        return guess_from_solution(tr, guess), info
+    coarse_grid = built.grid.halved()
+    coarse = _attempt(_build(problem, coarse_grid, built.ipopt, None, built.jit), "rest")
+    if coarse.status == INTERRUPTED_STATUS:  # what exists is the coarse iterate
+        coarse.stats["interrupted_in"] = f"cascade: the N = {coarse_grid.N} solve"
+        return coarse, info
+    info["init_iterations"] = coarse.stats["iterations"]
+    info["init_status"] = coarse.status
+    info["init_wall_time_s"] = coarse.stats["wall_time_s"]
+    return guess_from_solution(tr, coarse), info
+
+
+def _run_ipopt(built: _Built, x0: np.ndarray, info: dict[str, Any], init_time: float) -> Solution:
+    """One Ipopt run from ``x0``: the Solution with the status and success decided once."""
+    tr = built.tr
+    t0 = time.perf_counter()
+    with stop_signals_deferred() as stop_requests:
+        built.callback.restart(stop_requests)
+        result = built.nlp_solver(x0=x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
+    wall = time.perf_counter() - t0
+    st = built.nlp_solver.stats()
+    x_opt = np.asarray(result["x"], dtype=float).ravel()
+    g_opt = np.asarray(result["g"], dtype=float).ravel()
+    eval_keys = [k for k in st if k.startswith("t_wall_nlp_")]
+    viol = float(np.max(np.concatenate([[0.0], tr.lbg - g_opt, g_opt - tr.ubg])))
+    status = str(st.get("return_status", "unknown"))
+    interrupted = bool(stop_requests)
+    if interrupted:
+        resim = _skipped_resimulation("interrupted")
+    elif status in NO_RESIM_STATUSES or not np.all(np.isfinite(x_opt)):
+        resim = _skipped_resimulation(f"Ipopt status {status}")
+    else:
+        try:
+            resim = resimulate(tr, x_opt)
+        except KeyboardInterrupt:
+            interrupted = True
+            resim = _skipped_resimulation("interrupted")
+    outcome = ipopt_outcome(status, interrupted)
+    stats: dict[str, Any] = {
+        "iterations": int(st.get("iter_count", -1)),
+        "objective": float(result["f"]),
+        "wall_time_s": wall,
+        "build_time_s": built.build_time_s,
+        "init_time_s": init_time,
+        "nlp_eval_s": float(sum(st[k] for k in eval_keys)),
+        "t_wall_nlp": {k: float(st[k]) for k in eval_keys},
+        "constraint_violation": viol,
+        "n_variables": tr.layout.n_w,
+        "n_constraints": int(tr.lbg.size),
+        "field_scale_H0": tr.field_scale,
+        "return_status": outcome.return_status,
+        "interrupted": outcome.interrupted,
+        "hint": outcome.hint,
+        **info,
+        **resim,
+    }
+    return tr.solution_from(x_opt, stats, status=outcome.status, success=outcome.success)
+
+
+def _attempt(built: _Built, init: str | Solution) -> Solution:
+    t_init = time.perf_counter()
+    x0, info = initial_guess(built, init)
+    if isinstance(x0, Solution):
+        return x0
+    return _run_ipopt(built, x0, info, time.perf_counter() - t_init)
 
 
 # ---- re-simulation ----------------------------------------------------------------------
@@ -462,15 +567,15 @@ def solve(
             time in function evaluations. "auto" (default) compiles from
             JIT_AUTO_ELEMENTS collocation elements on, where it pays for itself.
 
-    The stats dict holds return_status (Ipopt's), success, interrupted, hint (one
-    sentence, "" on success), iterations, objective, wall_time_s, build_time_s,
-    t_wall_nlp_fg (s in Ipopt's function evaluations), init, init_iterations (the N/2
-    solve of a cascade), resim_error_ell, resim_error_um, resim_status.
+    The stats dict holds return_status (Ipopt's), interrupted, hint (one sentence, "" on
+    success), iterations, objective, wall_time_s, build_time_s, nlp_eval_s (s in all of
+    Ipopt's function evaluations), init, init_iterations (the N/2 solve of a cascade),
+    resim_error_ell, resim_error_um, resim_status.
 
-    Ctrl-C during Ipopt stops it at the next iteration; the Solution then has status
-    "interrupted" and the last iterate (not re-simulated). Ctrl-C during the explicit
-    initial guess raises KeyboardInterrupt as usual; during the re-simulation it is
-    caught and the Solution is returned as interrupted. Bad arguments are a ValueError.
+    Ctrl-C or SIGTERM during Ipopt stops it at the next iteration; the Solution then has
+    status "interrupted" and the last iterate (not re-simulated). Ctrl-C during the
+    explicit initial guess raises KeyboardInterrupt as usual; during the re-simulation it
+    is caught and the Solution is returned as interrupted. Bad arguments are a ValueError.
     """
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be an ocp.problem.Problem, got {type(problem).__name__}")
@@ -485,79 +590,4 @@ def solve(
         jit = grid.n_elements >= JIT_AUTO_ELEMENTS
     if not isinstance(jit, (bool, np.bool_)):
         raise ValueError(f"jit must be a bool or 'auto', got {jit!r}")
-    t_build = time.perf_counter()
-    tr = transcribe(problem, grid, jit=jit)
-    _check_transcribed_path(tr)
-    opts = ipopt.nlpsol_options()
-    opts.update(tr.derivatives)
-    stop = _StopFlag()
-    report = None if not progress else (_print_progress if progress is True else progress)
-    cb = _Progress(tr, report, stop)
-    opts["iteration_callback"] = cb
-    nlp_solver = _build_solver(tr, opts, ipopt)
-    build_time = time.perf_counter() - t_build
-
-    init_stats: dict[str, Any] = {"init": init if isinstance(init, str) else f"solution:{init.method}"}
-    t_init = time.perf_counter()
-    if isinstance(init, Solution):
-        x0 = guess_from_solution(tr, init)
-    elif init == "rest":
-        x0 = rest_guess(tr)
-    elif init == "explicit":
-        guess = explicit_guess(problem)
-        init_stats["init_explicit_status"] = guess.status
-        init_stats["init_explicit_t_end_s"] = float(guess.t[-1])
-        x0 = guess_from_solution(tr, guess)
-    else:  # cascade
-        coarse = solve(problem, grid.halved(), init="rest", ipopt=ipopt, jit=jit)
-        if coarse.status == INTERRUPTED_STATUS:  # what exists is the coarse iterate
-            coarse.stats["interrupted_in"] = f"cascade: the N = {grid.halved().N} solve"
-            return coarse
-        init_stats["init_iterations"] = coarse.stats["iterations"]
-        init_stats["init_status"] = coarse.status
-        init_stats["init_wall_time_s"] = coarse.stats["wall_time_s"]
-        x0 = guess_from_solution(tr, coarse)
-    init_time = time.perf_counter() - t_init
-
-    t0 = time.perf_counter()
-    with _sigint_requests_stop(stop):
-        result = nlp_solver(x0=x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
-    wall = time.perf_counter() - t0
-    st = nlp_solver.stats()
-    x_opt = np.asarray(result["x"], dtype=float).ravel()
-    g_opt = np.asarray(result["g"], dtype=float).ravel()
-    status = str(st.get("return_status", "unknown"))
-    fg_keys = [k for k in st if k.startswith("t_wall_nlp_")]
-    viol = float(np.max(np.concatenate([[0.0], tr.lbg - g_opt, g_opt - tr.ubg])))
-    stats: dict[str, Any] = {
-        "iterations": int(st.get("iter_count", -1)),
-        "objective": float(result["f"]),
-        "wall_time_s": wall,
-        "build_time_s": build_time,
-        "init_time_s": init_time,
-        "t_wall_nlp_fg": float(sum(st[k] for k in fg_keys)),
-        "t_wall_nlp": {k: float(st[k]) for k in fg_keys},
-        "constraint_violation": viol,
-        "n_variables": tr.layout.n_w,
-        "n_constraints": int(tr.lbg.size),
-        "field_scale_H0": tr.field_scale,
-    }
-    stats.update(init_stats)
-    interrupted = stop.requested
-    if interrupted:
-        stats.update(_skipped_resimulation("interrupted"))
-    elif status in NO_RESIM_STATUSES or not np.all(np.isfinite(x_opt)):
-        stats.update(_skipped_resimulation(f"Ipopt status {status}"))
-    else:
-        try:
-            stats.update(resimulate(tr, x_opt))
-        except KeyboardInterrupt:
-            interrupted = True
-            stats.update(_skipped_resimulation("interrupted"))
-    outcome = ipopt_outcome(status, interrupted)
-    sol_status = outcome.pop("status")
-    stats.update(outcome)
-    sol = tr.solution_from(x_opt, stats)
-    sol.status = sol_status
-    sol.success = bool(outcome["success"])
-    return sol
+    return _attempt(_build(problem, grid, ipopt, progress, bool(jit)), init)

@@ -17,6 +17,10 @@ EXIT_SOLVER_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
 DEFAULT_OUT = FsPath("results")
+OVERRIDE_KEYS: tuple[str, ...] = (
+    "N", "degree", "scheme", "elements", "mode", "eps_um", "weight", "delta", "hmax_mT", "init", "max_iter",
+)
+"""Options of ``solve`` that override a scenario's optimal-control settings."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -53,51 +57,56 @@ def _check_out(out: FsPath) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from ocp.collocation import SCHEMES
+    from ocp.problem import MODES
+    from ocp.solver import INIT_KINDS
+
+    out = _Parser(add_help=False)
+    out.add_argument("--out", type=FsPath, default=DEFAULT_OUT, help="results folder (default: results)")
+    quiet = _Parser(add_help=False)
+    quiet.add_argument("--quiet", action="store_true", help="no progress output")
+    common = [out, quiet]
+
     p = _Parser(prog="python -m scenarios", description="Solve, compare and inspect the swimmer's scenarios.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     sub.add_parser("list", help="list the scenarios", description="List the built-in scenarios.")
 
     s = sub.add_parser(
         "solve",
+        parents=common,
         help="explicit method, then optimal control; save results",
         description="Run the explicit method, then the optimal control warm-started as asked, save results/NAME/.",
     )
     s.add_argument("name", help="scenario name, 'all', or a path to a scenario .toml file")
-    s.add_argument("--out", type=FsPath, default=DEFAULT_OUT, help="results folder (default: results)")
     s.add_argument("--N", type=_positive_int, help="control intervals")
     s.add_argument("--degree", type=_positive_int, help="collocation degree")
-    s.add_argument("--scheme", choices=["radau", "legendre"], help="collocation scheme")
+    s.add_argument("--scheme", choices=SCHEMES, help="collocation scheme")
     s.add_argument("--elements", type=_positive_int, help="collocation elements per control interval")
-    s.add_argument("--mode", choices=["exact", "tube", "penalty", "point"], help="tracking mode")
+    s.add_argument("--mode", choices=MODES, help="tracking mode")
     s.add_argument("--eps", type=_float, dest="eps_um", help="tube radius (um)")
     s.add_argument("--weight", type=_float, help="penalty weight w (nondimensional)")
     s.add_argument("--delta", type=_float, help="lower bound on D (units D0)")
     s.add_argument("--hmax", type=_float, dest="hmax_mT", help="bound on |H| (mT)")
-    s.add_argument("--init", choices=["explicit", "rest", "cascade"], help="initial guess")
+    s.add_argument("--init", choices=INIT_KINDS, help="initial guess")
     s.add_argument("--max-iter", type=_positive_int, dest="max_iter", help="Ipopt iteration limit")
     s.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
-    s.add_argument("--quiet", action="store_true", help="no progress output")
 
     c = sub.add_parser(
         "compare",
+        parents=common,
         help="exact tracking vs optimal control modes, Pareto sweep",
         description="Exact tracking against the optimal control in its modes, and energy against tube radius.",
     )
     c.add_argument("name", help="scenario name or .toml path")
-    c.add_argument("--out", type=FsPath, default=DEFAULT_OUT, help="results folder (default: results)")
-    c.add_argument("--quiet", action="store_true", help="no progress output")
 
-    k = sub.add_parser(
+    sub.add_parser(
         "controllability",
+        parents=common,
         help="linearised controllability and minimum-energy steering",
         description="Kalman test, minimum-energy steering (cvxpy) and its check on the nonlinear model.",
     )
-    k.add_argument("--out", type=FsPath, default=DEFAULT_OUT, help="results folder (default: results)")
-    k.add_argument("--quiet", action="store_true", help="no progress output")
-
-    r = sub.add_parser("readme", help="write results/README.md from the saved summaries",
-                       description="Regenerate the results table from OUT/*/summary.json.")
-    r.add_argument("--out", type=FsPath, default=DEFAULT_OUT, help="results folder (default: results)")
+    sub.add_parser("readme", parents=[out], help="write results/README.md from the saved summaries",
+                   description="Regenerate the results table from OUT/*/summary.json.")
 
     g = sub.add_parser("regression", help="recompute the regression values",
                        description="Recompute Ipopt objectives per scenario and mode; --update writes tests/regression/.")
@@ -107,8 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:
-    keys = ("N", "degree", "scheme", "elements", "mode", "eps_um", "weight", "delta", "hmax_mT", "init", "max_iter")
-    return {k: getattr(args, k) for k in keys}
+    return {k: getattr(args, k) for k in OVERRIDE_KEYS}
 
 
 def _cmd_list() -> int:
@@ -121,12 +129,22 @@ def _cmd_list() -> int:
     return EXIT_OK
 
 
+def _report(name: str, res: Any) -> int:
+    """One line on standard error for a run whose optimal control failed; its exit status."""
+    oc = res.ocp
+    if res.status == "completed":
+        return EXIT_OK
+    st = oc.status if oc is not None else "not run"
+    hint = oc.stats.get("hint", "") if oc is not None else ""
+    print(f"[{name}] optimal control failed: Ipopt status {st}{'; ' + hint if hint else ''}", file=sys.stderr)
+    return EXIT_SOLVER_FAILED
+
+
 def _cmd_solve(args: argparse.Namespace) -> int:
     from scenarios.registry import get, registry
     from scenarios.runner import solve_scenario
 
     scenarios = list(registry().values()) if args.name == "all" else [get(args.name)]
-    _check_out(args.out)
     planned: list[tuple[Any, Any]] = []
     for sc in scenarios:  # bad combinations fail here, before any work
         try:
@@ -135,34 +153,31 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         except ValueError as err:
             raise ValueError(f"[{sc.name}] {err}") from None
         planned.append((sc, settings))
-    status = EXIT_OK
+    _check_out(args.out)
+    codes = []
     for sc, settings in planned:
         res = solve_scenario(sc, args.out, settings, progress=not args.quiet, gif=not args.no_gif,
                              log=(lambda *a: None) if args.quiet else print)
-        print(f"[{sc.name}] results in {res.out_dir}/")
+        print(f"[{sc.name}] results in {res.out_dir}/ ({res.status})")
         if res.interrupted:
             print(f"[{sc.name}] interrupted: partial results saved with status 'interrupted'", file=sys.stderr)
             return EXIT_INTERRUPTED
-        if not res.ocp_ok:
-            st = res.ocp.status if res.ocp is not None else "not run"
-            hint = res.ocp.stats.get("hint", "") if res.ocp is not None else ""
-            print(f"[{sc.name}] optimal control failed: Ipopt status {st}{'; ' + hint if hint else ''}", file=sys.stderr)
-            status = EXIT_SOLVER_FAILED
-    return status
+        codes.append(_report(sc.name, res))
+    return max(codes, default=EXIT_OK)
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from scenarios.registry import get
-    from scenarios.runner import SUCCESS_STATUSES, compare_scenario
+    from scenarios.runner import compare_scenario
 
     sc = get(args.name)
     _check_out(args.out)
-    table = compare_scenario(sc, args.out, progress=not args.quiet)
+    table = compare_scenario(sc, args.out, progress=not args.quiet, log=(lambda *a: None) if args.quiet else print)
     print(f"[{sc.name}] comparison in {args.out / sc.name / 'compare'}/")
     if table.get("interrupted"):
         print(f"[{sc.name}] interrupted: the rows computed so far are saved with status 'interrupted'", file=sys.stderr)
         return EXIT_INTERRUPTED
-    failed = [k for k, r in table["rows"].items() if k != "explicit" and r["status"] not in SUCCESS_STATUSES]
+    failed = [k for k, r in table["rows"].items() if k != "explicit" and not r["success"]]
     if failed:
         print(f"[{sc.name}] not solved: {', '.join(failed)}", file=sys.stderr)
         return EXIT_SOLVER_FAILED
@@ -193,17 +208,26 @@ def _cmd_regression(args: argparse.Namespace) -> int:
     return run_regression(args.names or None, update=args.update)
 
 
+def _use_file_backend() -> None:
+    """Figures go to files: matplotlib's Agg backend unless MPLBACKEND says otherwise."""
+    if not os.environ.get("MPLBACKEND"):
+        import matplotlib
+
+        matplotlib.use("Agg")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    _use_file_backend()
+    handler = {
+        "list": lambda: _cmd_list(),
+        "solve": lambda: _cmd_solve(args),
+        "compare": lambda: _cmd_compare(args),
+        "controllability": lambda: _cmd_controllability(args),
+        "readme": lambda: _cmd_readme(args),
+        "regression": lambda: _cmd_regression(args),
+    }[args.command]
     try:
-        handler = {
-            "list": lambda: _cmd_list(),
-            "solve": lambda: _cmd_solve(args),
-            "compare": lambda: _cmd_compare(args),
-            "controllability": lambda: _cmd_controllability(args),
-            "readme": lambda: _cmd_readme(args),
-            "regression": lambda: _cmd_regression(args),
-        }[args.command]
         return handler()
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

@@ -18,27 +18,22 @@ Writes ``OUT/`` (``results/controllability/`` by default):
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 import time
 from pathlib import Path as FsPath
 from typing import Any
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from models.linearize import KALMAN_RANK_RTOL, kalman_matrix, linearise  # noqa: E402
-from models.params import SwimmerParams  # noqa: E402
-from models.swimmer import build_model  # noqa: E402
-from ocp import linear  # noqa: E402
-from ocp.collocation import Grid  # noqa: E402
-from ocp.problem import Problem  # noqa: E402
-from ocp.solution import atomic_write_text, to_json  # noqa: E402
-from ocp.solver import solve  # noqa: E402
-from scenarios.progress import progress as progress_bar  # noqa: E402
+from models.linearize import KALMAN_RANK_RTOL, kalman_matrix, linearise
+from models.params import SwimmerParams
+from models.swimmer import build_model
+from ocp import linear
+from ocp.collocation import Grid
+from ocp.files import atomic_write, atomic_write_text, to_json
+from ocp.problem import Problem
+from ocp.solver import solve
+from scenarios.progress import progress as progress_bar
 
 ALPHA0_RAD: float = math.pi / 4
 """Rest angle of the studied swimmer (rad), the project's default."""
@@ -80,15 +75,10 @@ FIGURE_DPI: int = 110
 
 
 def _save_figure(fig: Any, path: FsPath) -> None:
-    """savefig through a temporary file in the same folder, then rename (atomic)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
+    """savefig atomically (ocp.files.atomic_write), then close the figure."""
     try:
-        fig.savefig(tmp, dpi=FIGURE_DPI)
-        os.replace(tmp, path)
+        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=FIGURE_DPI))
     finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
         plt.close(fig)
 
 

@@ -52,9 +52,11 @@ from ocp.problem import Problem
 from ocp.solution import Solution
 from ocp.solver import INIT_KINDS, IpoptOptions
 
-PROBLEM_KEYS: frozenset[str] = frozenset(
-    {"mode", "eps_um", "weight", "target_um", "delta", "alpha_margin_rad", "hmax_mT", "rest_at_end"}
-)
+SCENARIO_LEVEL_KEYS: frozenset[str] = frozenset({"params", "path", "T_s", "theta0_rad", "Z0"})
+"""Problem fields a scenario sets once for all its runs (swimmer, path, horizon, start; the
+start state Z0 is the rest shape on the path's start, heading theta0_rad)."""
+PROBLEM_KEYS: frozenset[str] = frozenset({f.name for f in fields(Problem) if f.init} - SCENARIO_LEVEL_KEYS)
+"""Problem fields an [ocp] table (or the command line) may set."""
 GRID_KEYS: frozenset[str] = frozenset({f.name for f in fields(Grid)})
 RUN_KEYS: frozenset[str] = frozenset({"init", "max_iter"})
 TOP_KEYS: frozenset[str] = frozenset(
@@ -116,14 +118,16 @@ class Scenario:
     regression: OcpSettings | None = None
     source: str = ""
 
-    def problem(self, settings: OcpSettings | None = None) -> Problem:
-        """The :class:`Problem` of these (or the given) optimal-control settings."""
+    def problem(self, settings: OcpSettings | None = None, model: SwimmerModel | None = None) -> Problem:
+        """The :class:`Problem` of these (or the given) optimal-control settings
+        (``model``: the scenario's swimmer, already built, handed down to the Problem)."""
         s = self.ocp if settings is None else settings
         kw = dict(s.problem)
         if "target_um" in kw and kw["target_um"] is not None:
             kw["target_um"] = tuple(kw["target_um"])
         path = None if kw.get("mode") == "point" else self.path
-        return Problem(params=self.params, path=path, T_s=self.T_s, theta0_rad=self.theta0_rad, **kw)
+        swimmer: SwimmerParams | SwimmerModel = self.params if model is None else model
+        return Problem(params=swimmer, path=path, T_s=self.T_s, theta0_rad=self.theta0_rad, **kw)
 
     def explicit_solution(self, model: SwimmerModel | None = None) -> Solution:
         """The paper's explicit method on this scenario (``model``: an already built one)."""

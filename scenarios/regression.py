@@ -13,7 +13,9 @@ import json
 from pathlib import Path as FsPath
 from typing import Any
 
-from ocp.solution import Solution, atomic_write_text, to_json
+from models.swimmer import build_model
+from ocp.files import atomic_write_text, to_json
+from ocp.solution import Solution
 from ocp.solver import solve
 from scenarios.registry import OcpSettings, Scenario, registry
 
@@ -35,11 +37,12 @@ def compute(sc: Scenario) -> tuple[dict[str, Any], dict[str, Solution]]:
     """Solve every pinned mode of ``sc``; the record to store and the Solutions."""
     record: dict[str, Any] = {"scenario": sc.name, "modes": {}}
     sols: dict[str, Solution] = {}
+    model = build_model(sc.params)
     for mode, settings in pinned_settings(sc).items():
         init: Any = settings.init
-        problem = sc.problem(settings)
+        problem = sc.problem(settings, model=model)
         if init == "explicit":
-            init = sc.explicit_solution(problem.model)
+            init = sc.explicit_solution(model)
         sol = solve(problem, settings.grid, init=init, ipopt=sc.ipopt(settings))
         sols[mode] = sol
         record["modes"][mode] = {

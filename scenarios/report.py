@@ -6,7 +6,7 @@ import json
 from pathlib import Path as FsPath
 from typing import Any
 
-from ocp.solution import atomic_write_text
+from ocp.files import atomic_write_text
 
 
 def _f(v: Any, fmt: str = ".4g") -> str:

@@ -1,11 +1,45 @@
-"""Shared fixtures: the paper's swimmer, built once per test session."""
+"""Shared fixtures: the paper's swimmer (built once per test session), the slow test line,
+and a small scenario file."""
 
 from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path as FsPath
 
 import pytest
 
 from models import SwimmerParams, build_model
 from models.swimmer import SwimmerModel
+from ocp.paths import Line, SpeedProfile
+from ocp.problem import Problem
+
+LINE_SPEED_ELL_PER_TAU: float = 0.002
+"""Mean speed of the test line (ℓ/τ): slow enough for the explicit method to complete."""
+LINE_T_TAU: float = 20.0
+"""Horizon of the test line (τ)."""
+
+SHORT_CIRCLE_TOML: str = """
+description = "short circle for the tests"
+T_s = 1.5e-4
+theta0_rad = 0.0
+
+[path]
+type = "Circle"
+radius_um = 1.0
+period_s = 1.5e-4
+heading_rad = -1.5707963268
+counterclockwise = true
+
+[ocp]
+mode = "tube"
+eps_um = 0.5
+N = 6
+
+[compare]
+eps_um = [0.5, 1.0]
+"""
+"""A 1 μm circle in 10 τ, tube 0.5 μm, N = 6: a scenario that solves in about a second."""
 
 
 @pytest.fixture(scope="session")
@@ -18,3 +52,43 @@ def paper_params() -> SwimmerParams:
 def paper_model(paper_params: SwimmerParams) -> SwimmerModel:
     """The CasADi model of the Table swimmer."""
     return build_model(paper_params)
+
+
+@pytest.fixture(scope="session")
+def line_path(paper_params: SwimmerParams) -> SpeedProfile:
+    """Along +y (across the resting swimmer) at LINE_SPEED_ELL_PER_TAU on average over
+    LINE_T_TAU, started and stopped smoothly (the explicit method completes on it)."""
+    sc = paper_params.scales
+    return SpeedProfile(
+        path=Line(direction_rad=math.pi / 2, speed_um_per_s=LINE_SPEED_ELL_PER_TAU * sc.length_um / sc.time_s),
+        kind="smoothstep",
+        duration_s=LINE_T_TAU * sc.time_s,
+    )
+
+
+@pytest.fixture(scope="session")
+def line_problem(paper_model: SwimmerModel, line_path: SpeedProfile) -> Callable[..., Problem]:
+    """``line_problem(mode, **kw)``: the Problem of ``line_path`` over LINE_T_TAU in that mode."""
+
+    def make(mode: str, **kw) -> Problem:
+        return Problem(paper_model, line_path, LINE_T_TAU * paper_model.params.scales.time_s, mode=mode, **kw)
+
+    return make
+
+
+@pytest.fixture
+def scenario_file(tmp_path: FsPath) -> Callable[..., FsPath]:
+    """``scenario_file(text=SHORT_CIRCLE_TOML, name="case.toml")``: the text written to tmp_path."""
+
+    def write(text: str = SHORT_CIRCLE_TOML, name: str = "case.toml") -> FsPath:
+        p = tmp_path / name
+        p.write_text(text, encoding="utf-8")
+        return p
+
+    return write
+
+
+@pytest.fixture(scope="session")
+def short_circle_toml() -> str:
+    """The text of SHORT_CIRCLE_TOML (edit it with str.replace for the bad-file cases)."""
+    return SHORT_CIRCLE_TOML

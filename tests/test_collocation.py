@@ -14,33 +14,15 @@ import pytest
 from models.params import SwimmerParams
 import ocp.collocation as colloc
 from ocp.collocation import Grid, transcribe
-from ocp.paths import Line, SpeedProfile
 from ocp.problem import Problem
 from ocp.solver import IpoptOptions, rest_guess, solve
-
-ALPHA0 = math.pi / 4
-LINE_SPEED_ELL_PER_TAU = 0.002
-"""Mean speed of the test line (ℓ/τ): slow enough for the explicit method to complete."""
-LINE_T_TAU = 20.0
-"""Horizon of the test line (τ)."""
-
-
-def line_problem(params: SwimmerParams, mode: str = "exact", **kw) -> Problem:
-    """A line along +y (perpendicular to the resting swimmer), started and stopped smoothly."""
-    sc = params.scales
-    T = LINE_T_TAU * sc.time_s
-    path = SpeedProfile(
-        path=Line(direction_rad=math.pi / 2, speed_um_per_s=LINE_SPEED_ELL_PER_TAU * sc.length_um / sc.time_s),
-        kind="smoothstep",
-        duration_s=T,
-    )
-    return Problem(params, path, T, mode=mode, **kw)
 
 
 # ---- grid and layout ---------------------------------------------------------------
 @pytest.mark.parametrize(
     "kwargs",
-    [{"N": 0}, {"degree": 0}, {"degree": 10}, {"scheme": "gauss"}, {"elements": 0}, {"grading": 0.5}, {"N": 2.5}],
+    [{"N": 0}, {"degree": 0}, {"degree": 10}, {"scheme": "gauss"}, {"elements": 0}, {"grading": 0.5}, {"N": 2.5},
+     {"N": 5.0}],
 )
 def test_grid_rejects_bad_values(kwargs: dict) -> None:
     with pytest.raises(ValueError, match=next(iter(kwargs))):
@@ -57,8 +39,8 @@ def test_mesh_is_graded_towards_each_control_start() -> None:
     np.testing.assert_allclose(h.reshape(3, 3).sum(axis=1), 2.0, rtol=1e-12)
 
 
-def test_layout_unpacks_numpy_and_casadi_alike(paper_params: SwimmerParams) -> None:
-    tr = transcribe(line_problem(paper_params), Grid(N=3, degree=2, elements=2))
+def test_layout_unpacks_numpy_and_casadi_alike(line_problem) -> None:
+    tr = transcribe(line_problem("exact"), Grid(N=3, degree=2, elements=2))
     lay = tr.layout
     w = np.arange(lay.n_w, dtype=float)
     for a, b in zip(lay.unpack(w), lay.unpack(ca.DM(w))):
@@ -66,7 +48,7 @@ def test_layout_unpacks_numpy_and_casadi_alike(paper_params: SwimmerParams) -> N
     np.testing.assert_array_equal(lay.pack(*lay.unpack(w)), w)
 
 
-# ---- issue test 5: the collocation defect through a second code path ---------------
+# ---- the collocation defect through a second code path ------------------------------
 def _lagrange_derivative_matrix(nodes: np.ndarray) -> np.ndarray:
     """Dm[r, j] = ℓ_r'(nodes[j]) for the Lagrange basis on ``nodes`` (numpy, barycentric)."""
     n = nodes.size
@@ -80,8 +62,8 @@ def _lagrange_derivative_matrix(nodes: np.ndarray) -> np.ndarray:
     return Dm
 
 
-def test_collocation_defect_through_explicit_dynamics(paper_params: SwimmerParams, paper_model) -> None:
-    prob = line_problem(paper_params, mode="exact")
+def test_collocation_defect_through_explicit_dynamics(paper_params: SwimmerParams, paper_model, line_problem) -> None:
+    prob = line_problem("exact")
     grid = Grid(N=20)
     ipopt = IpoptOptions()
     sol = solve(prob, grid, ipopt=ipopt)
@@ -129,8 +111,8 @@ JIT_RTOL = 1e-12
 difference); 1e-12 relative leaves room for floating-point contraction by the compiler."""
 
 
-def test_jit_derivatives_match_interpreter(paper_params) -> None:
-    prob = line_problem(paper_params, mode="tube", eps_um=0.05 * paper_params.scales.length_um)
+def test_jit_derivatives_match_interpreter(paper_params, line_problem) -> None:
+    prob = line_problem("tube", eps_um=0.05 * paper_params.scales.length_um)
     g = Grid(N=4, degree=2, elements=2)
     tr0, tr1 = transcribe(prob, g), transcribe(prob, g, jit=True)
     # without a compiler jit falls back to the interpreter and this would compare it with itself
@@ -147,17 +129,17 @@ def test_jit_derivatives_match_interpreter(paper_params) -> None:
             np.testing.assert_allclose(np.asarray(w), np.asarray(u), rtol=JIT_RTOL, atol=0)
 
 
-def test_jit_without_compiler_falls_back(paper_params, monkeypatch, caplog) -> None:
+def test_jit_without_compiler_falls_back(line_problem, monkeypatch, caplog) -> None:
     monkeypatch.setattr(colloc, "JIT_COMPILER", "no-such-compiler-xyz")
     with caplog.at_level(logging.WARNING, logger="ocp.collocation"):
-        tr = transcribe(line_problem(paper_params), Grid(N=2, degree=2, elements=1), jit=True)
+        tr = transcribe(line_problem("exact"), Grid(N=2, degree=2, elements=1), jit=True)
     assert tr.element_functions["H"].is_a("SXFunction")
     assert any("no C compiler" in r.getMessage() for r in caplog.records)
 
 
-def test_jit_compile_failure_falls_back(paper_params, monkeypatch, caplog) -> None:
+def test_jit_compile_failure_falls_back(line_problem, monkeypatch, caplog) -> None:
     monkeypatch.setattr(colloc, "JIT_FLAGS", ("-this-flag-does-not-exist",))
     with caplog.at_level(logging.WARNING, logger="ocp.collocation"):
-        tr = transcribe(line_problem(paper_params), Grid(N=2, degree=2, elements=1), jit=True)
+        tr = transcribe(line_problem("exact"), Grid(N=2, degree=2, elements=1), jit=True)
     assert tr.element_functions["H"].is_a("SXFunction")
     assert any("compiling failed" in r.getMessage() for r in caplog.records)

@@ -194,7 +194,7 @@ def test_solution_saves_and_loads(tmp_path, alignment_run) -> None:
     back = Solution.load(tmp_path / "run")
     assert back.status == sol.status and back.stats["event"] == "alignment"
     np.testing.assert_allclose(back.H, sol.H, rtol=1e-11)
-    assert back.stats["path"] == sol.stats["path"]
+    assert back.path == sol.path and back.T_s == sol.T_s
     assert set(STATUSES) >= {back.status}
 
 

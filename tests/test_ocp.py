@@ -1,6 +1,7 @@
-"""Tests of ocp.problem and ocp.solver: validation, the D sign claim, and the five
-properties required of the optimal-control solver (issue tests 1–4; test 5, the defect
-through a second code path, is in tests/test_collocation.py)."""
+"""Tests of ocp.problem and ocp.solver: validation, the D sign claim, and the properties
+required of the optimal-control solver (exact mode against the explicit method,
+re-simulation at the default grid, tube energies, the rescue of an aligning path; the
+defect through a second code path is in tests/test_collocation.py)."""
 
 from __future__ import annotations
 
@@ -12,29 +13,13 @@ import pytest
 from models.params import SwimmerParams
 from ocp import explicit
 from ocp.collocation import Grid
-from ocp.paths import Circle, Line, SpeedProfile
+from ocp.paths import Circle, Line
 from ocp.problem import Problem
 from ocp.solution import Solution
 from ocp.solver import IpoptOptions, solve
 
 RESIM_TOL_ELL = 1e-3
-"""Largest acceptable re-simulated position error (ℓ), issue test 2."""
-LINE_SPEED_ELL_PER_TAU = 0.002
-LINE_T_TAU = 20.0
-
-
-def line_path(params: SwimmerParams) -> SpeedProfile:
-    """Along +y at 0.002 ℓ/τ on average, started and stopped smoothly (explicit completes)."""
-    sc = params.scales
-    return SpeedProfile(
-        path=Line(direction_rad=math.pi / 2, speed_um_per_s=LINE_SPEED_ELL_PER_TAU * sc.length_um / sc.time_s),
-        kind="smoothstep",
-        duration_s=LINE_T_TAU * sc.time_s,
-    )
-
-
-def line_problem(params: SwimmerParams, **kw) -> Problem:
-    return Problem(params, line_path(params), LINE_T_TAU * params.scales.time_s, **kw)
+"""Largest acceptable re-simulated position error (ℓ) on the default grid (collocation.Grid)."""
 
 
 # ---- validation ----------------------------------------------------------------------
@@ -43,22 +28,31 @@ def line_problem(params: SwimmerParams, **kw) -> Problem:
     [
         ({"T_s": 0.0}, "T_s"),
         ({"T_s": -1.0}, "T_s"),
+        ({"T_s": "1e-3"}, "T_s"),
         ({"mode": "tube", "eps_um": 0.0}, "eps_um"),
         ({"mode": "tube"}, "eps_um"),
         ({"hmax_mT": -5.0}, "hmax_mT"),
+        ({"hmax_mT": 0.0}, "hmax_mT"),
         ({"delta": -0.1}, "delta"),
-        ({"delta": 50.0}, "delta"),
+        ({"delta": 50.0}, "largest D reachable"),
         ({"mode": "banana"}, "mode"),
         ({"mode": "exact", "Z0": (1.0, 0.0, 0.0, 0.0, math.pi / 4)}, "off the path"),
         ({"alpha_margin_rad": 4.0}, "alpha_margin_rad"),
         ({"mode": "penalty", "weight": 0.0}, "weight"),
     ],
 )
-def test_problem_rejects_bad_values(paper_params: SwimmerParams, kwargs: dict, field: str) -> None:
-    base = {"T_s": LINE_T_TAU * paper_params.scales.time_s}
+def test_problem_rejects_bad_values(paper_params: SwimmerParams, line_path, kwargs: dict, field: str) -> None:
+    base = {"T_s": 1e-3}
     base.update(kwargs)
-    with pytest.raises(ValueError, match=field):
-        Problem(paper_params, line_path(paper_params), **base)
+    with pytest.raises(ValueError, match=field) as err:
+        Problem(paper_params, line_path, **base)
+    assert "\n" not in str(err.value)
+
+
+def test_problem_hands_down_a_built_model(paper_model, line_path) -> None:
+    # a Problem given the model uses it (no second derivation of the swimmer)
+    prob = Problem(paper_model, line_path, 1e-3)
+    assert prob.model is paper_model and prob.params == paper_model.params
 
 
 def test_point_mode_needs_target(paper_params: SwimmerParams) -> None:
@@ -78,16 +72,15 @@ def test_D_keeps_one_sign_away_from_the_origin(paper_params: SwimmerParams, pape
     assert D[r > 0.1].min() > 0
 
 
-# ---- issue test 1: exact mode reproduces the explicit method --------------------------
-def test_exact_mode_reproduces_explicit_fields(paper_params: SwimmerParams, paper_model) -> None:
-    sc = paper_params.scales
-    path, T = line_path(paper_params), LINE_T_TAU * sc.time_s
+# ---- exact mode reproduces the explicit method -----------------------------------------
+def test_exact_mode_reproduces_explicit_fields(line_problem, paper_model) -> None:
+    prob = line_problem("exact")
+    path, T = prob.path, prob.T_s
     # Independent truth: the explicit method (scipy Radau on the closed loop, rtol 1e-8),
     # densely sampled; its field averaged over each control interval is what a
     # piecewise-constant field must converge to.
     ex = explicit.track(paper_model, path, T, options=explicit.ExplicitOptions(n_out=20001))
     assert ex.status == "completed"
-    prob = Problem(paper_params, path, T, mode="exact")
     gaps = []
     Ns = (50, 100, 200)
     for N in Ns:
@@ -96,20 +89,29 @@ def test_exact_mode_reproduces_explicit_fields(paper_params: SwimmerParams, pape
         Hc = np.asarray(sol.stats["H_control_mT"])
         edges = np.linspace(0.0, T, N + 1)
         Hbar = np.empty((N, 2))
+        spread = 0.0  # Σ_k ∫ |H − Hbar_k|² dt over the control intervals (mT²·s)
         for k in range(N):
             tt = np.linspace(edges[k], edges[k + 1], 41)
-            for i in range(2):
-                Hbar[k, i] = np.trapezoid(np.interp(tt, ex.t, ex.H[:, i]), tt) / (edges[k + 1] - edges[k])
+            Hk = np.column_stack([np.interp(tt, ex.t, ex.H[:, i]) for i in range(2)])
+            Hbar[k] = np.trapezoid(Hk, tt, axis=0) / (edges[k + 1] - edges[k])
+            spread += float(np.trapezoid(np.sum((Hk - Hbar[k]) ** 2, axis=1), tt))
         gaps.append(float(np.abs(Hc - Hbar).max() / np.abs(ex.H).max()))
-        # the energies agree too (same field, in the limit)
-        assert abs(sol.energy_mT2_s - ex.energy_mT2_s) <= 0.05 * ex.energy_mT2_s
+        # The energies agree as far as the fields do: ∫|H|² = Σ_k (|Hbar_k|² h + ∫|H − Hbar_k|²)
+        # and ||Hbar_k|² − |Hc_k|²| ≤ |Hbar_k − Hc_k| (|Hbar_k| + |Hc_k|), so
+        # |E_explicit − E_ocp| ≤ spread + Σ_k h |Hbar_k − Hc_k| (|Hbar_k| + |Hc_k|); a factor
+        # 1.01 covers the 41-point quadrature of the interval means (relative error ~1e-3 of
+        # the spread, which is itself O(h²)) and the explicit method's rtol 1e-8.
+        h = T / N
+        dH = np.linalg.norm(Hbar - Hc, axis=1)
+        bound = spread + h * float(np.sum(dH * (np.linalg.norm(Hbar, axis=1) + np.linalg.norm(Hc, axis=1))))
+        assert abs(sol.energy_mT2_s - ex.energy_mT2_s) <= 1.01 * bound, (N, sol.energy_mT2_s, ex.energy_mT2_s, bound)
     rates = np.log2(np.array(gaps[:-1]) / np.array(gaps[1:]))
     print(f"exact vs explicit: N={Ns} gap={gaps} rate={rates}")
     assert gaps[-1] <= 1e-3  # issue: ≤ 1e-3 relative at N = 200
     assert np.all(rates > 1.5)  # measured ≈ 2 (piecewise-constant vs its interval mean)
 
 
-# ---- issue test 2: re-simulation at the default grid, order in N ----------------------
+# ---- re-simulation at the default grid, error falling with N ---------------------------
 def test_resimulation_within_tolerance_at_default_grid(paper_params: SwimmerParams) -> None:
     sc = paper_params.scales
     T = 20 * sc.time_s
@@ -128,13 +130,13 @@ def test_resimulation_within_tolerance_at_default_grid(paper_params: SwimmerPara
     assert errs[-1] < errs[0]
 
 
-# ---- issue test 3: tube energies below exact tracking, tending to it ------------------
-def test_tube_energy_below_exact_and_tending_to_it(paper_params: SwimmerParams) -> None:
+# ---- tube energies below exact tracking, tending to it ---------------------------------
+def test_tube_energy_below_exact_and_tending_to_it(paper_params: SwimmerParams, line_problem, line_path) -> None:
     grid = Grid(N=20)
-    exact = solve(line_problem(paper_params, mode="exact"), grid)
+    exact = solve(line_problem("exact"), grid)
     assert exact.status == "Solve_Succeeded"
     ell = paper_params.scales.length_um
-    path = line_path(paper_params)
+    path = line_path
     # how far the exact solution strays from the path between control ends: any tube
     # wider than this contains it, so the tube optimum can only be cheaper
     t_c = np.linspace(0.0, exact.t[-1], 2001)
@@ -143,18 +145,26 @@ def test_tube_energy_below_exact_and_tending_to_it(paper_params: SwimmerParams) 
     assert stray < min(eps_ell)
     energies = []
     for eps in eps_ell:
-        sol = solve(line_problem(paper_params, mode="tube", eps_um=eps * ell), grid)
+        sol = solve(line_problem("tube", eps_um=eps * ell), grid)
         assert sol.status == "Solve_Succeeded"
         energies.append(sol.energy_mT2_s)
     E0 = exact.energy_mT2_s
     print(f"tube: eps={eps_ell} ℓ, E/E_exact={[e / E0 for e in energies]}, exact stray {stray:.2e} ℓ")
     assert all(e <= E0 * (1 + 1e-6) for e in energies)
-    assert energies[0] <= energies[1] <= energies[2]  # narrower tube, more energy
-    assert energies[-1] >= 0.5 * E0 and energies[-1] / E0 > energies[0] / E0
-    assert min(energies) < 0.5 * E0
+    # nested feasible sets: a narrower tube needs more energy, strictly here since the
+    # tube constraint is active at the optimum (the optimum of a wider tube leaves it)
+    assert energies[0] < energies[1] < energies[2]
+    # the limit at the other end: once ε exceeds the path's length L, staying at rest
+    # (H = 0, p(t) = p_ref(0)) is feasible and optimal, so the optimum is 0 up to Ipopt's
+    # tolerance: the objective's gradient 2·h·fs²·U vanishes to tol, hence |U| ≲ tol and
+    # the objective (∝ |U|²) is far below tol
+    L_ell = path.length(exact.t[-1]) / ell
+    wide = solve(line_problem("tube", eps_um=1.25 * L_ell * ell), grid)
+    assert wide.status == "Solve_Succeeded"
+    assert wide.stats["objective"] <= IpoptOptions().tol
 
 
-# ---- issue test 4: rescue a path where exact tracking stops ---------------------------
+# ---- rescue a path where exact tracking stops ------------------------------------------
 def test_tube_rescues_a_line_where_the_swimmer_aligns(paper_params: SwimmerParams, paper_model) -> None:
     sc = paper_params.scales
     ell = sc.length_um
@@ -187,8 +197,8 @@ def test_tube_rescues_a_line_where_the_swimmer_aligns(paper_params: SwimmerParam
 
 
 # ---- failures, warm starts, progress ---------------------------------------------------
-def test_failed_solve_returns_last_iterate_and_saves(paper_params: SwimmerParams, tmp_path) -> None:
-    prob = line_problem(paper_params, mode="penalty")
+def test_failed_solve_returns_last_iterate_and_saves(line_problem, tmp_path) -> None:
+    prob = line_problem("penalty")
     sol = solve(prob, Grid(N=10), ipopt=IpoptOptions(max_iter=2))
     assert not sol.success
     assert sol.status == "Maximum_Iterations_Exceeded"
@@ -198,8 +208,8 @@ def test_failed_solve_returns_last_iterate_and_saves(paper_params: SwimmerParams
     np.testing.assert_allclose(back.Z, sol.Z, rtol=1e-11, atol=1e-12)
 
 
-def test_warm_starts_reach_the_same_optimum(paper_params: SwimmerParams) -> None:
-    prob = line_problem(paper_params, mode="penalty")
+def test_warm_starts_reach_the_same_optimum(line_problem) -> None:
+    prob = line_problem("penalty")
     grid = Grid(N=20)
     runs = {kind: solve(prob, grid, init=kind) for kind in ("rest", "explicit", "cascade")}
     runs["solution"] = solve(prob, grid, init=runs["rest"])
@@ -214,8 +224,8 @@ def test_warm_starts_reach_the_same_optimum(paper_params: SwimmerParams) -> None
     # at mu_init whatever the primal guess, so even a start at the optimum pays.
 
 
-def test_progress_callback_reports(paper_params: SwimmerParams) -> None:
+def test_progress_callback_reports(line_problem) -> None:
     seen: list[dict] = []
-    solve(line_problem(paper_params, mode="penalty"), Grid(N=10), progress=seen.append)
+    solve(line_problem("penalty"), Grid(N=10), progress=seen.append)
     assert seen and seen[0]["iteration"] == 0
     assert all(np.isfinite(s["objective"]) for s in seen)

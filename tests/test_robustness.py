@@ -1,4 +1,4 @@
-"""Bad input, solver failure and interruption: clear errors, nothing lost (issue 8).
+"""Bad input, solver failure and interruption: clear errors, nothing lost.
 
 The reference for each check is the documented contract:
 
@@ -7,8 +7,13 @@ The reference for each check is the documented contract:
 * an Ipopt failure is reported with Ipopt's status and the hint of
   ``ocp.solver.FAILURE_HINTS``, the last iterate is saved with its status, the command
   exits with 1 and says so on one line, and it is never counted as success;
-* Ctrl-C (SIGINT) stops a solve or a sweep, what exists is saved with status
+* Ctrl-C (SIGINT) or SIGTERM stops a solve or a sweep, what exists is saved with status
   "interrupted", the command exits with 130, and no file is ever half-written.
+
+Input validation of each module's own values lives with that module's tests (test_model,
+test_paths, test_ocp, test_collocation; scenario files and the command line in
+test_scenarios); here are the boundaries between modules (user-written paths, solve's
+arguments) and the fuzzing.
 
 Statuses are produced by problems built to trigger them (the argument why each one must
 fail is next to it); Restoration_Failed could not be produced on purpose (see its test).
@@ -16,6 +21,7 @@ fail is next to it); Restoration_Failed could not be produced on purpose (see it
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -35,6 +41,7 @@ from hypothesis import strategies as st
 
 from models.params import AlignedRestWarning, SwimmerParams
 from models.swimmer import build_model
+from ocp import files
 from ocp.collocation import Grid
 from ocp.paths import Circle, Line, Path, Spline, Wavy
 from ocp.problem import Problem
@@ -45,12 +52,13 @@ from ocp.solver import (
     INTERRUPTED_STATUS,
     IpoptOptions,
     failure_hint,
+    Outcome,
     ipopt_outcome,
     solve,
 )
 from scenarios import runner
-from scenarios.__main__ import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_SOLVER_FAILED, main
-from scenarios.registry import Scenario, ScenarioError, load_file
+from scenarios.__main__ import EXIT_INTERRUPTED, EXIT_SOLVER_FAILED, main
+from scenarios.registry import Scenario, load_file
 
 LINE_T_S = 1.4939759036144582e-3
 """Horizon of the 'line' scenario: 100 τ (s)."""
@@ -60,34 +68,6 @@ ABSURD_FIELD_MT = 1e160
 """A field whose square overflows a double once divided by H₀ ≈ 519 mT: (1e160/519)² ≈ 4e314."""
 TINY_HMAX_MT = 1e-3
 """A field bound 5 orders of magnitude below the 70 mT exact tracking needs on 'line'."""
-
-SHORT_CIRCLE = """
-description = "short circle for the robustness tests"
-T_s = 1.5e-4
-theta0_rad = 0.0
-
-[path]
-type = "Circle"
-radius_um = 1.0
-period_s = 1.5e-4
-heading_rad = -1.5707963268
-counterclockwise = true
-
-[ocp]
-mode = "tube"
-eps_um = 0.5
-N = 6
-
-[compare]
-eps_um = [0.5, 1.0]
-"""
-
-
-def _scenario_file(tmp_path: FsPath, text: str = SHORT_CIRCLE, name: str = "case.toml") -> FsPath:
-    p = tmp_path / name
-    p.write_text(text, encoding="utf-8")
-    return p
-
 
 def _hidden_entries(root: FsPath) -> list[str]:
     """Temporary/partial files or folders (every one the runner makes starts with '.')."""
@@ -109,23 +89,21 @@ def _sigint_self(info: dict[str, float]) -> None:
 )
 def test_failure_statuses_have_specific_hints_and_never_succeed(status: str) -> None:
     out = ipopt_outcome(status)
-    assert out["success"] is False and out["status"] == status and out["return_status"] == status
-    assert out["hint"] == FAILURE_HINTS[status] == failure_hint(status)
-    assert len(out["hint"]) > 20 and "\n" not in out["hint"]
+    assert out.success is False and out.status == status and out.return_status == status
+    assert out.hint == FAILURE_HINTS[status] == failure_hint(status)
+    assert len(out.hint) > 20 and "\n" not in out.hint
     # each hint is its own sentence, not a shared fallback
     others = {FAILURE_HINTS[s] for s in FAILURE_HINTS if s != status}
-    assert out["hint"] not in others
+    assert out.hint not in others
 
 
 def test_accepted_and_interrupted_outcomes() -> None:
     for status in ACCEPTED_STATUSES:
-        assert ipopt_outcome(status) == {
-            "return_status": status, "status": status, "success": True, "interrupted": False, "hint": ""
-        }
+        assert ipopt_outcome(status) == Outcome(status, status, True, False, "")
     # a solve stopped by Ctrl-C is never a success, even if Ipopt had just converged
     out = ipopt_outcome("Solve_Succeeded", interrupted=True)
-    assert out["status"] == INTERRUPTED_STATUS and out["success"] is False and out["return_status"] == "Solve_Succeeded"
-    assert "Ctrl-C" in out["hint"]
+    assert out.status == INTERRUPTED_STATUS and out.success is False and out.return_status == "Solve_Succeeded"
+    assert "Ctrl-C" in out.hint
 
 
 def test_restoration_failed_status_goes_through_the_hint_table() -> None:
@@ -135,14 +113,16 @@ def test_restoration_failed_status_goes_through_the_hint_table() -> None:
     # solve() does with it is the same table look-up as for the statuses produced below:
     # ipopt_outcome(status) -> stats. An unknown status gets the generic hint, not nothing.
     out = ipopt_outcome("Restoration_Failed")
-    assert "feasible point" in out["hint"] and out["success"] is False
+    assert "feasible point" in out.hint and out.success is False
     assert failure_hint("Some_Future_Status")  # generic, non-empty
 
 
-def test_max_iter_reported_saved_and_exit_one(tmp_path: FsPath, capsys: pytest.CaptureFixture[str]) -> None:
+def test_max_iter_reported_saved_and_exit_one(
+    tmp_path: FsPath, scenario_file, capsys: pytest.CaptureFixture[str]
+) -> None:
     # One Ipopt iteration from the explicit guess cannot reach tol 1e-8 (the converged run
     # takes 12): Maximum_Iterations_Exceeded by construction.
-    toml = _scenario_file(tmp_path)
+    toml = scenario_file()
     code = main(["solve", str(toml), "--max-iter", "1", "--out", str(tmp_path / "out"), "--quiet", "--no-gif"])
     assert code == EXIT_SOLVER_FAILED
     err = capsys.readouterr().err.strip().splitlines()
@@ -166,7 +146,7 @@ def test_infeasible_reported() -> None:
     # bound 7e4 times smaller cannot be met; Ipopt must say infeasible (or fail), not succeed.
     sol = solve(Problem(_paper(), LINE, LINE_T_S, mode="exact", hmax_mT=TINY_HMAX_MT), Grid(N=3))
     assert sol.status == "Infeasible_Problem_Detected"
-    assert not sol.success and sol.stats["success"] is False
+    assert not sol.success
     assert sol.stats["hint"] == FAILURE_HINTS["Infeasible_Problem_Detected"]
     assert "eps" in sol.stats["hint"] and "T" in sol.stats["hint"]
 
@@ -216,10 +196,15 @@ def test_sigint_subprocess_solve_saves_interrupted_and_exits_130(tmp_path: FsPat
     assert not _hidden_entries(out)
 
 
-def test_sigint_in_process_stops_ipopt_and_restores_handler() -> None:
-    before = signal.getsignal(signal.SIGINT)
-    sol = solve(Problem(_paper(), LINE, LINE_T_S, mode="tube", eps_um=0.5), Grid(N=10), progress=_sigint_self)
-    assert signal.getsignal(signal.SIGINT) is before
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_stop_signal_in_process_stops_ipopt_and_restores_handlers(signum: int) -> None:
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def press(info: dict[str, float]) -> None:  # the signal at the first iteration
+        os.kill(os.getpid(), signum)
+
+    sol = solve(Problem(_paper(), LINE, LINE_T_S, mode="tube", eps_um=0.5), Grid(N=10), progress=press)
+    assert {s: signal.getsignal(s) for s in before} == before
     assert sol.status == INTERRUPTED_STATUS and not sol.success
     assert sol.stats["return_status"] == "User_Requested_Stop" and sol.stats["interrupted"] is True
     # the stop is requested at the first iteration (Ipopt's count is the iterations done)
@@ -228,7 +213,7 @@ def test_sigint_in_process_stops_ipopt_and_restores_handler() -> None:
 
 
 def test_sigint_during_compare_sweep_saves_rows_and_exits_130(
-    tmp_path: FsPath, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    tmp_path: FsPath, scenario_file, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     calls: list[int] = []
     real_solve = runner.solve
@@ -240,7 +225,7 @@ def test_sigint_during_compare_sweep_saves_rows_and_exits_130(
         return real_solve(*args, **kwargs)
 
     monkeypatch.setattr(runner, "solve", second_solve_interrupted)
-    toml = _scenario_file(tmp_path)
+    toml = scenario_file()
     out = tmp_path / "out"
     assert main(["compare", str(toml), "--out", str(out), "--quiet"]) == EXIT_INTERRUPTED
     assert len(calls) == 2  # the sweep stopped at the interrupted run
@@ -254,14 +239,14 @@ def test_sigint_during_compare_sweep_saves_rows_and_exits_130(
 
 
 def test_ctrl_c_in_explicit_method_saves_interrupted_summary(
-    tmp_path: FsPath, monkeypatch: pytest.MonkeyPatch
+    tmp_path: FsPath, scenario_file, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     def interrupted_track(*args: Any, **kwargs: Any) -> Solution:
         raise KeyboardInterrupt
 
     monkeypatch.setattr(Scenario, "explicit_solution", interrupted_track)
     out = tmp_path / "out"
-    assert main(["solve", str(_scenario_file(tmp_path)), "--out", str(out), "--quiet", "--no-gif"]) == EXIT_INTERRUPTED
+    assert main(["solve", str(scenario_file()), "--out", str(out), "--quiet", "--no-gif"]) == EXIT_INTERRUPTED
     summary = json.loads((out / "case" / "summary.json").read_text())
     assert summary["status"] == "interrupted" and summary["interrupted_during"] == "explicit method"
     assert summary["methods"] == {}
@@ -270,7 +255,7 @@ def test_ctrl_c_in_explicit_method_saves_interrupted_summary(
 
 
 def test_ctrl_c_while_writing_a_figure_leaves_no_partial_file(
-    tmp_path: FsPath, monkeypatch: pytest.MonkeyPatch
+    tmp_path: FsPath, scenario_file, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     def half_written_gif(sol: Solution, path: str, **kw: Any) -> Any:
         with open(path, "wb") as fh:
@@ -279,7 +264,7 @@ def test_ctrl_c_while_writing_a_figure_leaves_no_partial_file(
 
     monkeypatch.setattr(runner.plots, "animate", half_written_gif)
     out = tmp_path / "out"
-    res = runner.solve_scenario(load_file(_scenario_file(tmp_path)), out, progress=False, gif=True, log=lambda *a: None)
+    res = runner.solve_scenario(load_file(scenario_file()), out, progress=False, gif=True, log=lambda *a: None)
     assert res.interrupted
     folder = out / "case"
     summary = json.loads((folder / "summary.json").read_text())
@@ -294,34 +279,37 @@ def test_ctrl_c_while_writing_a_figure_leaves_no_partial_file(
     assert Solution.load(folder / "ocp").status in ACCEPTED_STATUSES
 
 
-def test_commit_finishes_the_swap_before_raising_ctrl_c(tmp_path: FsPath, monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_commit_finishes_the_swap_before_raising_ctrl_c(
+    tmp_path: FsPath, monkeypatch: pytest.MonkeyPatch, signum: int
+) -> None:
     final = tmp_path / "res"
     final.mkdir()
     (final / "old.txt").write_text("previous results")
-    stage = runner._Staging(final)
+    stage = files.StagedFolder(final)
     (stage.dir / "new.txt").write_text("new results")
     os.chmod(stage.dir / "new.txt", 0o600)  # as atomic_write_text's temporary files are
     real_replace = os.replace
     pressed: list[int] = []
 
     def replace_with_ctrl_c(src: Any, dst: Any) -> None:
-        if not pressed:  # Ctrl-C between the two renames of the swap
+        if not pressed:  # Ctrl-C (or SIGTERM) between the two renames of the swap
             pressed.append(1)
-            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), signum)
         real_replace(src, dst)
 
-    monkeypatch.setattr(runner.os, "replace", replace_with_ctrl_c)
+    monkeypatch.setattr(files.os, "replace", replace_with_ctrl_c)
     with pytest.raises(KeyboardInterrupt):
         stage.commit()
     assert pressed
     assert sorted(p.name for p in final.iterdir()) == ["new.txt"]
     assert not _hidden_entries(tmp_path)
     # published readable as the umask allows (temporary files are created owner-only)
-    mask = runner._umask()
+    mask = files.process_umask()
     assert (final / "new.txt").stat().st_mode & 0o777 == 0o666 & ~mask
 
 
-def test_crash_keeps_previous_results(tmp_path: FsPath, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_crash_keeps_previous_results(tmp_path: FsPath, scenario_file, monkeypatch: pytest.MonkeyPatch) -> None:
     out = tmp_path / "out"
     (out / "case").mkdir(parents=True)
     (out / "case" / "summary.json").write_text('{"status": "completed"}')
@@ -331,7 +319,7 @@ def test_crash_keeps_previous_results(tmp_path: FsPath, monkeypatch: pytest.Monk
 
     monkeypatch.setattr(runner, "solve", crashing_solve)
     with pytest.raises(RuntimeError):
-        runner.solve_scenario(load_file(_scenario_file(tmp_path)), out, progress=False, gif=False, log=lambda *a: None)
+        runner.solve_scenario(load_file(scenario_file()), out, progress=False, gif=False, log=lambda *a: None)
     assert json.loads((out / "case" / "summary.json").read_text()) == {"status": "completed"}
     assert sorted(p.name for p in (out / "case").iterdir()) == ["summary.json"]
     assert not _hidden_entries(out)
@@ -381,14 +369,6 @@ def _solve_small(**kw: Any) -> Solution:
 
 
 BAD_API = [
-    ("length_um=0", lambda: SwimmerParams(length_um=0.0), "length_um"),
-    ("eta nan", lambda: SwimmerParams(eta_N_s_per_m2=float("nan")), "eta_N_s_per_m2"),
-    ("xi '1'", lambda: SwimmerParams(xi_N_s_per_m2="1"), "xi_N_s_per_m2"),
-    ("stiffness 0", lambda: SwimmerParams(stiffness_N_um=(0.0, 1e-6)), "stiffness_N_um[0]"),
-    ("alpha0=4", lambda: SwimmerParams.paper(4.0), "alpha0"),
-    ("alpha0=-pi", lambda: SwimmerParams.paper(-math.pi), "alpha0"),
-    ("from_dict(5)", lambda: SwimmerParams.from_dict(5), "5"),
-    ("Line speed 0", lambda: Line(speed_um_per_s=0.0), "speed_um_per_s"),
     ("position list", lambda: _tube(path=_ListPath()), "list"),
     ("position None", lambda: _tube(path=_NonePath()), "NoneType"),
     ("position raises", lambda: _tube(path=_RaisingPath()), "boom"),
@@ -396,16 +376,9 @@ BAD_API = [
     ("velocity inf", lambda: _tube(path=_SqrtPath()), "inf"),
     ("position 3-vector", lambda: _tube(path=_ThreeD()), "2 components"),
     ("path a function", lambda: Problem(_paper(), lambda t: (t, t), LINE_T_S), "path"),
-    ("T_s=0", lambda: _tube(T_s=0.0), "T_s"),
-    ("T_s str", lambda: _tube(T_s="1e-3"), "T_s"),
-    ("eps 0", lambda: _tube(eps_um=0.0), "eps_um"),
-    ("delta -1", lambda: _tube(delta=-1.0), "delta"),
-    ("delta above reachable", lambda: _tube(delta=1e6), "largest D reachable"),
-    ("hmax 0", lambda: _tube(hmax_mT=0.0), "hmax_mT"),
-    ("exact off path", lambda: Problem(_paper(), LINE, LINE_T_S, mode="exact", Z0=(1.0, 0.0, 0.0, 0.0, math.pi / 4)), "off the path"),
-    ("N float", lambda: Grid(N=5.0), "N"),
-    ("degree 10", lambda: Grid(degree=10), "degree"),
-    ("scheme", lambda: Grid(scheme="gauss"), "scheme"),
+    ("params a dict", lambda: Problem({"length_um": 10.0}, LINE, LINE_T_S), "params"),
+    ("problem a dict", lambda: solve({"mode": "tube"}), "problem"),
+    ("grid a dict", lambda: solve(_tube(), {"N": 3}), "grid"),
     ("ipopt None", lambda: _solve_small(ipopt=None), "ipopt"),
     ("max_iter -1", lambda: _solve_small(ipopt=replace(IpoptOptions(), max_iter=-1)), "max_iter"),
     ("max_iter 2.5", lambda: _solve_small(ipopt=replace(IpoptOptions(), max_iter=2.5)), "max_iter"),
@@ -427,60 +400,6 @@ def test_api_bad_input_is_a_value_error_naming_it(case: str, build: Any, needle:
     assert "\n" not in str(err.value)
 
 
-@pytest.mark.parametrize(
-    "edit, needle",
-    [
-        (("N = 6", "N = 6\nmax_iter = 0"), "max_iter"),
-        (("N = 6", 'N = 6\nmax_iter = "many"'), "max_iter"),
-        (("eps_um = [0.5, 1.0]", "eps_um = [0.5, -1.0]"), "eps_um[1]"),
-        (("N = 6", "N = 2.5"), "N"),
-    ],
-)
-def test_scenario_file_holes(tmp_path: FsPath, edit: tuple[str, str], needle: str) -> None:
-    text = SHORT_CIRCLE.replace(*edit)
-    assert text != SHORT_CIRCLE
-    with pytest.raises(ScenarioError) as err:
-        load_file(_scenario_file(tmp_path, text))
-    assert needle in str(err.value) and "case.toml" in str(err.value)
-
-
-def test_unreadable_scenario_files(tmp_path: FsPath) -> None:
-    folder = tmp_path / "folder.toml"
-    folder.mkdir()
-    with pytest.raises(ScenarioError, match="folder.toml"):
-        load_file(folder)
-    binary = tmp_path / "binary.toml"
-    binary.write_bytes(b"\xff\xfe\x00T_s = 1")
-    with pytest.raises(ScenarioError, match="binary.toml"):
-        load_file(binary)
-
-
-def test_cli_bad_input_one_line_exit_two(tmp_path: FsPath, capsys: pytest.CaptureFixture[str]) -> None:
-    a_file = tmp_path / "not_a_folder"
-    a_file.write_text("x")
-    folder_toml = tmp_path / "dir.toml"
-    folder_toml.mkdir()
-    cases = [
-        (["solve", "line", "--out", str(a_file)], "not_a_folder"),
-        (["solve", str(folder_toml), "--out", str(tmp_path)], "dir.toml"),
-        (["solve", "line", "--degree", "10", "--out", str(tmp_path)], "degree"),
-        (["solve", "line", "--N", "2.5", "--out", str(tmp_path)], "--N"),
-        (["solve", "line", "--max-iter", "0", "--out", str(tmp_path)], "--max-iter"),
-        (["solve", "line", "--delta", "nan", "--out", str(tmp_path)], "delta"),
-        (["compare", "circel", "--out", str(tmp_path)], "circle"),
-    ]
-    for argv, needle in cases:
-        try:
-            code = main(argv)
-        except SystemExit as exc:  # argparse errors exit from inside parse_args
-            code = exc.code
-        err = capsys.readouterr().err
-        assert code == EXIT_BAD_INPUT, (argv, err)
-        assert len(err.strip().splitlines()) == 1 and needle in err, (argv, err)
-        assert "Traceback" not in err
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["dir.toml", "not_a_folder"]  # nothing written
-
-
 # ---- 4. Fuzzing the public boundary ---------------------------------------------------------
 _ANY_SCALAR = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True), st.integers(-10, 10), st.text(max_size=3), st.none(), st.booleans()
@@ -492,16 +411,60 @@ _ANY_VECTOR = st.one_of(_ANY_SCALAR, st.lists(st.floats(-5, 5), min_size=0, max_
 @given(
     length=_ANY_SCALAR, eta=_ANY_SCALAR, xi=_ANY_SCALAR, mags=_ANY_VECTOR, kappas=_ANY_VECTOR, rests=_ANY_VECTOR
 )
-def test_fuzz_swimmer_params(length: Any, eta: Any, xi: Any, mags: Any, kappas: Any, rests: Any) -> None:
+def test_fuzz_swimmer_params_junk_is_a_value_error(length: Any, eta: Any, xi: Any, mags: Any, kappas: Any, rests: Any) -> None:
+    # arbitrary values (almost never a valid swimmer): a ValueError, never another exception
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AlignedRestWarning)
         try:
-            p = SwimmerParams(length, eta, xi, mags, kappas, rests)
-        except ValueError:
-            return
+            SwimmerParams(length, eta, xi, mags, kappas, rests)
+        except ValueError as err:
+            assert "\n" not in str(err)
+
+
+_DECADES = st.one_of(st.floats(-3.0, 3.0), st.floats(-300.0, 300.0))
+"""log10 of a factor on a Table value: mostly moderate (valid swimmers), sometimes beyond
+the range of a double (where the scales overflow or underflow)."""
+
+
+@st.composite
+def _swimmers_any_scale(draw: st.DrawFn) -> dict[str, Any]:
+    f = lambda: 10.0 ** draw(_DECADES)  # noqa: E731
+    return {
+        "length_um": 10.0 * f(),
+        "eta_N_s_per_m2": 12.4e-3 * f(),
+        "xi_N_s_per_m2": 6.2e-3 * f(),
+        "magnetization_A_um2": (1.6 * f(), 2.4 * f(), 3.2 * f()),
+        "stiffness_N_um": (8.3e-7 * f(), 8.3e-7 * f()),
+        "rest_angles_rad": (draw(st.floats(-3.0, 3.0)), draw(st.floats(0.05, 3.0))),
+    }
+
+
+@settings(max_examples=150, deadline=None)
+@given(kw=_swimmers_any_scale())
+def test_fuzz_swimmer_params_over_every_scale(kw: dict[str, Any]) -> None:
+    # positive, finite values of every magnitude: either a ValueError naming the scale that
+    # leaves the range of a double, or a swimmer whose scales and model are all finite
+    try:
+        p = SwimmerParams(**kw)
+    except ValueError as err:
+        message = str(err)
+        assert "out of floating-point range" in message or "ratio" in message, message
+        return
     sc = p.scales
-    assert all(math.isfinite(v) for v in (sc.length_um, sc.time_s)) and sc.time_s > 0
-    assert p.n_states == 3 + len(p.rest_angles_rad)
+    for v in (sc.time_s, sc.field_mT, sc.velocity_um_per_s, sc.energy_mT2_s, sc.D_scale):
+        assert math.isfinite(v) and v > 0
+    assert math.isfinite(float(build_model(p).D(p.rest_angles_rad)))
+
+
+@pytest.mark.parametrize("corner", list(itertools.product((1e-3, 1e3), repeat=4)))
+def test_scale_fuzzing_moderate_branch_is_valid(corner: tuple[float, ...]) -> None:
+    # The fuzzing above is worth something only if many draws are valid swimmers. The scales
+    # are monotone in ℓ, η, κ₁ and M₁ (products of powers), so if every corner of the
+    # moderate branch (factors 1e-3 and 1e3) is valid, every moderate draw is.
+    fl, fe, fk, fm = corner
+    p = SwimmerParams(length_um=10.0 * fl, eta_N_s_per_m2=12.4e-3 * fe, xi_N_s_per_m2=6.2e-3 * fe,
+                      magnetization_A_um2=(1.6 * fm, 2.4, 3.2), stiffness_N_um=(8.3e-7 * fk, 8.3e-7))
+    assert math.isfinite(p.scales.energy_mT2_s) and p.scales.D_scale > 0
 
 
 _PATH_NUMBER = st.one_of(st.floats(-50, 50), st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=2))

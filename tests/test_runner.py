@@ -1,8 +1,8 @@
 """The scenario runner end to end on a small grid: files, formats, summary keys.
 
-The contract checked here is issue-level: summary.json's "params" keys in the Table's
-units, the per-method entries, the CSV columns and their units, and whole-folder
-replacement on a re-run.
+The contract checked here is the documented one (README, "Results"): summary.json's
+"params" keys in the Table's units, the per-method entries, the CSV columns and their
+units, and whole-folder replacement on a re-run.
 """
 
 from __future__ import annotations
@@ -15,10 +15,12 @@ import pytest
 
 from ocp.solution import Solution
 from scenarios.registry import get
-from scenarios.runner import SUCCESS_STATUSES, solve_scenario
+from ocp.solver import ACCEPTED_STATUSES
+from scenarios.runner import solve_scenario
 
 PARAM_KEYS = {"length_um", "eta_N_s_per_m2", "xi_N_s_per_m2", "magnetization_A_um2", "stiffness_N_um", "rest_angles_rad"}
-METHOD_KEYS = {"status", "energy_mT2_s", "max_field_mT", "max_tracking_error_um", "min_D", "iterations", "objective", "wall_time_s"}
+METHOD_KEYS = {"status", "success", "energy_mT2_s", "max_field_mT", "max_tracking_error_um", "min_D", "iterations",
+               "objective", "wall_time_s", "resim_error_um"}
 CSV_COLUMNS = "t,x,y,theta,alpha1,alpha2,H_par,H_perp,Hx,Hy"
 
 
@@ -43,7 +45,7 @@ def test_files_and_summary(line_run) -> None:
     assert set(s["versions"]) >= {"casadi", "ipopt"}
     for method in ("explicit", "ocp"):
         assert METHOD_KEYS <= set(s["methods"][method])
-    assert s["methods"]["ocp"]["status"] in SUCCESS_STATUSES
+    assert s["methods"]["ocp"]["status"] in ACCEPTED_STATUSES and s["status"] == "completed"
     assert s["methods"]["explicit"]["status"] == "completed"
     # the optimal tube solution never needs more energy than exact tracking (independent truth:
     # exact tracking lies in the tube; up to the piecewise-constant discretisation of the

@@ -16,31 +16,6 @@ import pytest
 from scenarios.__main__ import EXIT_BAD_INPUT, main
 from scenarios.registry import ScenarioError, get, load_file, names, registry
 
-GOOD = """
-description = "test circle"
-T_s = 1.5e-4
-theta0_rad = 0.0
-
-[path]
-type = "Circle"
-radius_um = 1.0
-period_s = 1.5e-4
-heading_rad = -1.5707963268
-counterclockwise = true
-
-[ocp]
-mode = "tube"
-eps_um = 0.5
-N = 10
-"""
-
-
-def _write(tmp_path: FsPath, text: str, name: str = "case.toml") -> FsPath:
-    p = tmp_path / name
-    p.write_text(text, encoding="utf-8")
-    return p
-
-
 def test_registry_loads_every_builtin_scenario() -> None:
     reg = registry()
     assert set(reg) == set(names())
@@ -53,11 +28,12 @@ def test_registry_loads_every_builtin_scenario() -> None:
             sc.problem(sc.regression)
 
 
-def test_good_file_loads(tmp_path: FsPath) -> None:
-    sc = load_file(_write(tmp_path, GOOD))
+def test_good_file_loads(scenario_file) -> None:
+    sc = load_file(scenario_file())
     assert sc.name == "case"
     assert sc.problem().mode == "tube"
-    assert sc.ocp.grid.N == 10
+    assert sc.ocp.grid.N == 6
+    assert sc.compare_eps_um == (0.5, 1.0)
 
 
 @pytest.mark.parametrize(
@@ -65,8 +41,9 @@ def test_good_file_loads(tmp_path: FsPath) -> None:
     [
         (("T_s = 1.5e-4", "T_s = -1.0"), "T_s"),
         (("eps_um = 0.5", "eps_um = 0.0"), "eps_um"),
-        (("N = 10", "N = 0"), "N"),
-        (("N = 10", "Nn = 10"), "Nn"),
+        (("N = 6", "N = 0"), "N"),
+        (("N = 6", "Nn = 6"), "Nn"),
+        (("N = 6", "N = 2.5"), "N"),
         (("radius_um = 1.0", "radius_um = -2.0"), "radius_um"),
         (('type = "Circle"', 'type = "Circel"'), "Circel"),
         (("[ocp]", "[ocp]\ndelta = -1.0"), "delta"),
@@ -74,18 +51,33 @@ def test_good_file_loads(tmp_path: FsPath) -> None:
         (("[ocp]", "[ocp]\nhmax_mT = 0.0"), "hmax_mT"),
         (("[ocp]", "[ocp]\ndegree = 99"), "degree"),
         (("[ocp]", "[ocp]\nscheme = \"gauss\""), "scheme"),
+        (("N = 6", "N = 6\nmax_iter = 0"), "max_iter"),
+        (("N = 6", 'N = 6\nmax_iter = "many"'), "max_iter"),
+        (("eps_um = [0.5, 1.0]", "eps_um = [0.5, -1.0]"), "eps_um[1]"),
         (("theta0_rad = 0.0", "theta0_rad = 0.0\nbogus = 1"), "bogus"),
         (("[path]", "[swimmer]\nlength_um = 0.0\n\n[path]"), "length_um"),
         (("[path]", "[swimmer]\nrest_angles_rad = [0.0, 4.0]\n\n[path]"), "rest_angles_rad"),
     ],
 )
-def test_bad_file_names_the_bad_value(tmp_path: FsPath, edit: tuple[str, str], needle: str) -> None:
-    text = GOOD.replace(*edit)
-    assert text != GOOD
+def test_bad_file_names_the_bad_value(scenario_file, short_circle_toml: str, edit: tuple[str, str], needle: str) -> None:
+    text = short_circle_toml.replace(*edit)
+    assert text != short_circle_toml
     with pytest.raises(ScenarioError) as err:
-        load_file(_write(tmp_path, text))
+        load_file(scenario_file(text))
     assert needle in str(err.value)
     assert "case.toml" in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_unreadable_scenario_files(tmp_path: FsPath) -> None:
+    folder = tmp_path / "folder.toml"
+    folder.mkdir()
+    with pytest.raises(ScenarioError, match="folder.toml"):
+        load_file(folder)
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"\xff\xfe\x00T_s = 1")
+    with pytest.raises(ScenarioError, match="binary.toml"):
+        load_file(binary)
 
 
 def test_unknown_name_suggests_closest() -> None:
@@ -94,15 +86,36 @@ def test_unknown_name_suggests_closest() -> None:
     assert "circle" in str(err.value)
 
 
-def test_cli_bad_input_exit_status_two(tmp_path: FsPath, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["solve", "circel", "--out", str(tmp_path)]) == EXIT_BAD_INPUT
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "circle" in err[0]
-    bad = _write(tmp_path, GOOD.replace("eps_um = 0.5", "eps_um = -3.0"))
-    assert main(["solve", str(bad), "--out", str(tmp_path)]) == EXIT_BAD_INPUT
-    assert "eps_um" in capsys.readouterr().err
-    # nothing was written for a rejected scenario
-    assert not (tmp_path / "case").exists()
+def test_cli_bad_input_one_line_exit_two(
+    tmp_path: FsPath, scenario_file, short_circle_toml: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    a_file = tmp_path / "not_a_folder"
+    a_file.write_text("x")
+    folder_toml = tmp_path / "dir.toml"
+    folder_toml.mkdir()
+    bad_eps = scenario_file(short_circle_toml.replace("eps_um = 0.5", "eps_um = -3.0"), name="bad.toml")
+    cases = [
+        (["solve", "circel", "--out", str(tmp_path)], "circle"),
+        (["solve", str(bad_eps), "--out", str(tmp_path)], "eps_um"),
+        (["solve", "line", "--out", str(a_file)], "not_a_folder"),
+        (["solve", str(folder_toml), "--out", str(tmp_path)], "dir.toml"),
+        (["solve", "line", "--degree", "10", "--out", str(tmp_path)], "degree"),
+        (["solve", "line", "--N", "2.5", "--out", str(tmp_path)], "--N"),
+        (["solve", "line", "--max-iter", "0", "--out", str(tmp_path)], "--max-iter"),
+        (["solve", "line", "--delta", "nan", "--out", str(tmp_path)], "delta"),
+        (["compare", "circel", "--out", str(tmp_path)], "circle"),
+    ]
+    for argv, needle in cases:
+        try:
+            code = main(argv)
+        except SystemExit as exc:  # argparse errors exit from inside parse_args
+            code = exc.code
+        err = capsys.readouterr().err
+        assert code == EXIT_BAD_INPUT, (argv, err)
+        assert len(err.strip().splitlines()) == 1 and needle in err, (argv, err)
+        assert "Traceback" not in err
+    # nothing was written for a rejected command
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "dir.toml", "not_a_folder"]
 
 
 @pytest.mark.parametrize(
