@@ -164,6 +164,147 @@ def _initial_state(model: SwimmerModel, path: Path, theta0_rad: float, Z0: Any) 
     return z
 
 
+@dataclass(frozen=True)
+class _Run:
+    """What the integration found, nondimensional: output times and states, the stop."""
+
+    t: np.ndarray  # (n,) τ
+    X: np.ndarray  # (n, nx+1)
+    status: str
+    t_stop: float
+    message: str
+    n_rhs: int
+    n_jac: int
+
+
+def _integrate(loop: _ClosedLoop, x0: np.ndarray, T_nd: float, options: ExplicitOptions, H_max_nd: float, nj: int) -> _Run:
+    """The closed loop from x0 over [0, T_nd] (τ) with its terminal events (scipy)."""
+    # One CasADi call gives Ż and the event values at (t, x); the events are asked at
+    # points where Ż was just evaluated, so the last result is kept (local to this call).
+    last: dict[str, Any] = {"key": None}
+
+    def evaluate(t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = (t, x.tobytes())
+        if last["key"] != key:
+            xdot, ev = loop.rhs_events(t, x)
+            ev = np.asarray(ev).ravel()
+            last["key"] = key
+            last["xdot"] = np.asarray(xdot).ravel()
+            last["margins"] = np.concatenate([[ev[0] - options.D_min, H_max_nd - ev[1]], ev[2:]])
+        return last["xdot"], last["margins"]
+
+    def make_event(k: int):
+        def event(t: float, x: np.ndarray) -> float:
+            return float(evaluate(t, x)[1][k])
+
+        event.terminal = True
+        event.direction = -1.0
+        return event
+
+    events = [make_event(k) for k in range(2 + nj)]
+    event_name = ["alignment", "field_bound", *(["folding"] * nj)]
+
+    def fun(t: float, x: np.ndarray) -> np.ndarray:
+        return evaluate(t, x)[0].copy()
+
+    def jac(t: float, x: np.ndarray) -> np.ndarray:
+        return np.array(loop.jac(t, x))
+
+    xdot0, m0 = evaluate(0.0, x0)
+    if not np.any(m0 <= 0) and not np.all(np.isfinite(xdot0)):
+        raise ValueError(f"the feedback is not finite at the start state Z0 = {x0[:-1].tolist()} (nondimensional)")
+    if np.any(m0 <= 0):
+        # Already at a stop: no integration (an event is a sign change, not a value).
+        k = int(np.argmax(m0 <= 0))
+        return _Run(np.array([0.0]), x0[None, :], event_name[k], 0.0, "stop condition holds at t = 0", 0, 0)
+    with np.errstate(all="ignore"):
+        res = solve_ivp(
+            fun,
+            (0.0, T_nd),
+            x0,
+            method=options.method,
+            jac=jac,
+            events=events,
+            rtol=options.rtol,
+            atol=options.atol,
+            max_step=options.max_step_tau,
+            dense_output=True,
+        )
+    nfev, njev, message = int(res.nfev), int(res.njev), str(res.message)
+    if res.status == 1:
+        k = next(i for i, te in enumerate(res.t_events) if len(te))
+        status = event_name[k]
+        t_stop = float(res.t_events[k][0])
+        x_stop = np.asarray(res.y_events[k][0], dtype=float)
+    elif res.status == 0:
+        status, t_stop, x_stop = "completed", float(res.t[-1]), res.y[:, -1]
+    else:
+        status, t_stop, x_stop = "integrator_failed", float(res.t[-1]), res.y[:, -1]
+    if t_stop <= 0.0:
+        ts, X = np.array([0.0]), x0[None, :]
+    elif res.sol is None:  # no dense output: the two end states only
+        ts, X = np.array([0.0, t_stop]), np.vstack([x0, x_stop])
+    else:
+        ts = np.linspace(0.0, t_stop, options.n_out)
+        X = res.sol(ts).T
+        X[0], X[-1] = x0, x_stop  # exact end points (the dense output interpolates)
+    return _Run(ts, X, status, t_stop, message, nfev, njev)
+
+
+def _solution(model: SwimmerModel, loop: _ClosedLoop, path: Path, run: _Run, T_s: float, z0: np.ndarray,
+              options: ExplicitOptions, wall_s: float) -> Solution:
+    """The run in physical units as a Solution, with its statistics."""
+    sc = model.params.scales
+    ts, X = run.t, run.X
+    Hs = np.array(loop.H.map(ts.size)(ts.reshape(1, -1), X.T)).T
+    Z_phys = X[:, : model.nx].copy()
+    Z_phys[:, :2] *= sc.length_um
+    t_phys = ts * sc.time_s
+    D = D_along(model, Z_phys)
+    sol = Solution(
+        method="explicit",
+        params=model.params,
+        t=t_phys,
+        Z=Z_phys,
+        H=Hs * sc.field_mT,
+        D=D,
+        status=run.status,
+        success=run.status == "completed",
+        control="continuous",
+        p_ref=path.sample(t_phys),
+        energy_mT2_s=float(X[-1, -1]) * sc.energy_mT2_s,
+        stats={},
+    )
+    sol.stats.update(
+        {
+            "t_stop_s": run.t_stop * sc.time_s,
+            "t_stop_tau": run.t_stop,
+            "T_s": T_s,
+            "event": None if run.status in ("completed", "integrator_failed") else run.status,
+            "message": run.message,
+            "wall_time_s": wall_s,
+            "n_rhs": run.n_rhs,
+            "n_jac": run.n_jac,
+            "integrator": options.method,
+            "rtol": options.rtol,
+            "atol": options.atol,
+            "energy_quadrature": "integrated state",
+            "D_stop": float(D[-1]),
+            "max_abs_alpha_rad": float(np.max(np.abs(Z_phys[:, 3:]))),
+            "theta0_rad": float(z0[2]),
+            "path": path.to_dict(),
+            "options": {
+                "D_min": options.D_min,
+                "H_max_mT": options.H_max_mT,
+                "alpha_limit_rad": options.alpha_limit_rad,
+                "n_out": options.n_out,
+                "max_step_tau": options.max_step_tau,
+            },
+        }
+    )
+    return sol
+
+
 def track(
     params_or_model: SwimmerParams | SwimmerModel,
     path: Path,
@@ -200,141 +341,12 @@ def track(
     path.check_finite(T)
     sc = model.params.scales
     z0 = _initial_state(model, path, theta0_rad, Z0)
-    pf = path.functions(sc)
-    loop = _closed_loop(model, pf, options.alpha_limit_rad)
-    H_max_nd = options.H_max_mT / sc.field_mT
-    T_nd = T / sc.time_s
-    nj = model.params.n_joints
+    loop = _closed_loop(model, path.functions(sc), options.alpha_limit_rad)
     x0 = np.append(z0, 0.0)
-
-    # One CasADi call gives Ż and the event values at (t, x); the events are asked at
-    # points where Ż was just evaluated, so the last result is kept (local to this call).
-    last: dict[str, Any] = {"key": None}
-
-    def evaluate(t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        key = (t, x.tobytes())
-        if last["key"] != key:
-            xdot, ev = loop.rhs_events(t, x)
-            ev = np.asarray(ev).ravel()
-            last["key"] = key
-            last["xdot"] = np.asarray(xdot).ravel()
-            last["margins"] = np.concatenate([[ev[0] - options.D_min, H_max_nd - ev[1]], ev[2:]])
-        return last["xdot"], last["margins"]
-
-    def make_event(k: int):
-        def event(t: float, x: np.ndarray) -> float:
-            return float(evaluate(t, x)[1][k])
-
-        event.terminal = True
-        event.direction = -1.0
-        return event
-
-    events = [make_event(k) for k in range(2 + nj)]
-    event_name = ["alignment", "field_bound", *(["folding"] * nj)]
-
-    def fun(t: float, x: np.ndarray) -> np.ndarray:
-        return evaluate(t, x)[0].copy()
-
-    def jac(t: float, x: np.ndarray) -> np.ndarray:
-        return np.array(loop.jac(t, x))
-
     wall0 = time.perf_counter()
-    xdot0, m0 = evaluate(0.0, x0)
-    if not np.any(m0 <= 0) and not np.all(np.isfinite(xdot0)):
-        raise ValueError(f"the feedback is not finite at the start state Z0 = {z0.tolist()} (nondimensional)")
-    if np.any(m0 <= 0):
-        # Already at a stop: no integration (an event is a sign change, not a value).
-        k = int(np.argmax(m0 <= 0))
-        status, message = event_name[k], "stop condition holds at t = 0"
-        t_stop, ts, X = 0.0, np.array([0.0]), x0[None, :]
-        nfev = njev = 0
-    else:
-        with np.errstate(all="ignore"):
-            res = solve_ivp(
-                fun,
-                (0.0, T_nd),
-                x0,
-                method=options.method,
-                jac=jac,
-                events=events,
-                rtol=options.rtol,
-                atol=options.atol,
-                max_step=options.max_step_tau,
-                dense_output=True,
-            )
-        nfev, njev, message = int(res.nfev), int(res.njev), str(res.message)
-        if res.status == 1:
-            k = next(i for i, te in enumerate(res.t_events) if len(te))
-            status = event_name[k]
-            t_stop = float(res.t_events[k][0])
-            x_stop = np.asarray(res.y_events[k][0], dtype=float)
-        elif res.status == 0:
-            status, t_stop, x_stop = "completed", float(res.t[-1]), res.y[:, -1]
-        else:
-            status, t_stop, x_stop = "integrator_failed", float(res.t[-1]), res.y[:, -1]
-        if t_stop <= 0.0:
-            ts, X = np.array([0.0]), x0[None, :]
-        elif res.sol is None:  # no dense output: the two end states only
-            ts, X = np.array([0.0, t_stop]), np.vstack([x0, x_stop])
-        else:
-            ts = np.linspace(0.0, t_stop, options.n_out)
-            X = res.sol(ts).T
-            X[0], X[-1] = x0, x_stop  # exact end points (the dense output interpolates)
+    run = _integrate(loop, x0, T / sc.time_s, options, options.H_max_mT / sc.field_mT, model.params.n_joints)
     wall = time.perf_counter() - wall0
-
-    Hs = np.array(loop.H.map(ts.size)(ts.reshape(1, -1), X.T)).T
-    Z_phys = X[:, : model.nx].copy()
-    Z_phys[:, :2] *= sc.length_um
-    t_phys = ts * sc.time_s
-    H_mT = Hs * sc.field_mT
-    energy = float(X[-1, -1]) * sc.energy_mT2_s
-    p_ref = path.sample(t_phys)
-    D = D_along(model, Z_phys)
-    sol = Solution(
-        method="explicit",
-        params=model.params,
-        t=t_phys,
-        Z=Z_phys,
-        H=H_mT,
-        D=D,
-        status=status,
-        success=status == "completed",
-        control="continuous",
-        p_ref=p_ref,
-        energy_mT2_s=energy,
-        stats={},
-    )
-    sol.stats.update(
-        {
-            "t_stop_s": t_stop * sc.time_s,
-            "t_stop_tau": t_stop,
-            "T_s": T,
-            "event": None if status in ("completed", "integrator_failed") else status,
-            "message": message,
-            "wall_time_s": wall,
-            "n_rhs": nfev,
-            "n_jac": njev,
-            "integrator": options.method,
-            "rtol": options.rtol,
-            "atol": options.atol,
-            "energy_quadrature": "integrated state",
-            "max_field_mT": sol.max_field_mT,
-            "max_tracking_error_um": sol.max_tracking_error_um,
-            "min_D": sol.min_D,
-            "D_stop": float(D[-1]),
-            "max_abs_alpha_rad": float(np.max(np.abs(Z_phys[:, 3:]))),
-            "theta0_rad": float(z0[2]),
-            "path": path.to_dict(),
-            "options": {
-                "D_min": options.D_min,
-                "H_max_mT": options.H_max_mT,
-                "alpha_limit_rad": options.alpha_limit_rad,
-                "n_out": options.n_out,
-                "max_step_tau": options.max_step_tau,
-            },
-        }
-    )
-    return sol
+    return _solution(model, loop, path, run, T, z0, options, wall)
 
 
 __all__ = ["ExplicitOptions", "explicit_field", "track", "STATUSES", "METHODS"]
