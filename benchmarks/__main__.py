@@ -406,18 +406,23 @@ def run_warm_starts(cfg: RunConfig, bench: BenchmarkProblem, ipopt: IpoptOptions
     return rows
 
 
-def run_explicit(log: Any) -> list[dict[str, Any]]:
+def run_explicit(log: Any, repeats: int = 5) -> list[dict[str, Any]]:
     """The explicit method on every registry scenario: model build, the rest of the call
-    (closed-loop Function build, output sampling) and the integration itself."""
+    (closed-loop Function build, output sampling) and the integration itself (CVODES with
+    its event location, ``stats["wall_time_s"]``); times are medians of ``repeats`` calls."""
     rows = []
     for name, sc in registry().items():
         t0 = time.perf_counter()
         model = build_model(sc.params)
         t_model = time.perf_counter() - t0
-        t1, c1 = time.perf_counter(), time.process_time()
-        sol = explicit.track(model, sc.path, sc.T_s, theta0_rad=sc.theta0_rad, options=sc.explicit)
-        t_call, c_call = time.perf_counter() - t1, time.process_time() - c1
-        integ = float(sol.stats.get("wall_time_s", math.nan))
+        walls, cpus, integs = [], [], []
+        for _ in range(repeats):
+            t1, c1 = time.perf_counter(), time.process_time()
+            sol = explicit.track(model, sc.path, sc.T_s, theta0_rad=sc.theta0_rad, options=sc.explicit)
+            walls.append(time.perf_counter() - t1)
+            cpus.append(time.process_time() - c1)
+            integs.append(float(sol.stats.get("wall_time_s", math.nan)))
+        t_call, c_call, integ = float(np.median(walls)), float(np.median(cpus)), float(np.median(integs))
         rows.append(
             {
                 "scenario": name,
@@ -431,11 +436,16 @@ def run_explicit(log: Any) -> list[dict[str, Any]]:
                 "functions_and_output_s": t_call - integ,
                 "n_rhs": int(sol.stats.get("n_rhs", -1)),
                 "n_jac": int(sol.stats.get("n_jac", -1)),
+                "n_steps": int(sol.stats.get("n_steps", -1)),
+                "integrator_calls": int(sol.stats.get("integrator_calls", -1)),
+                "integrator": sol.stats.get("integrator"),
                 "us_per_rhs": integ / max(1, int(sol.stats.get("n_rhs", 0))) * 1e6,
                 "energy_mT2_s": sol.energy_mT2_s,
+                "max_tracking_error_ell": sol.max_tracking_error_um / sc.params.length_um,
+                "repeats": repeats,
             }
         )
-        log(f"  explicit {name:<16s} {sol.status:<10s} integration={integ * MS_PER_S:.1f} ms (call {t_call * MS_PER_S:.1f} ms)")
+        log(f"  explicit {name:<16s} {sol.status:<10s} integration={integ * MS_PER_S:.1f} ms (call {t_call * MS_PER_S:.1f} ms, CPU {c_call * MS_PER_S:.1f} ms; median of {repeats})")
     return rows
 
 
