@@ -457,14 +457,16 @@ def _first_pass(step: _Integrator, x0: np.ndarray, T: float) -> tuple[float, np.
 
 def _integrate(loop: _ClosedLoop, x0: np.ndarray, T: float, options: ExplicitOptions) -> _Run:
     """The closed loop from x0 over [0, T] (τ) with its stops; see the module doc."""
-    n_out = options.n_out
-    refine = max(1, math.ceil(T / ((n_out - 1) * EVENT_CHECK_STEP_TAU)))
-    step = _Integrator(loop, (n_out - 1) * refine, T, options)  # check grid: output grid refined
-
     m0 = loop.margins(0.0, x0)[:, 0]
     if not np.all(m0 > 0):  # already stopped: no integration (an event is a crossing)
         k = int(np.argmax(~(m0 > 0)))
-        return _Run(np.array([0.0]), x0[None, :], loop.events[k].name, 0.0, "stop condition holds at t = 0", step.counts)
+        counts = {"calls": 0, "n_rhs": 0, "n_jac": 0, "n_steps": 0}
+        return _Run(np.array([0.0]), x0[None, :], loop.events[k].name, 0.0, "stop condition holds at t = 0", counts)
+    if not np.all(np.isfinite(loop.outputs(0.0, x0)[0])):
+        raise ValueError(f"the feedback is not finite at the start state Z0 = {x0[:-1].tolist()} (nondimensional)")
+    n_out = options.n_out
+    refine = max(1, math.ceil(T / ((n_out - 1) * EVENT_CHECK_STEP_TAU)))
+    step = _Integrator(loop, (n_out - 1) * refine, T, options)  # check grid: output grid refined
 
     L, Xs, message = _first_pass(step, x0, T)
     if Xs is None:
@@ -595,10 +597,6 @@ def track(
     z0 = _initial_state(model, path, theta0_rad, Z0)
     loop = _closed_loop(model, path.functions(sc), options, options.H_max_mT / sc.field_mT)
     x0 = np.append(z0, 0.0)
-    H0 = loop.outputs(0.0, x0)[0][0]
-    m0 = loop.margins(0.0, x0)[:, 0]
-    if np.all(m0 > 0) and not np.all(np.isfinite(H0)):
-        raise ValueError(f"the feedback is not finite at the start state Z0 = {z0.tolist()} (nondimensional)")
     wall0 = time.perf_counter()
     run = _integrate(loop, x0, T / sc.time_s, options)
     wall = time.perf_counter() - wall0
