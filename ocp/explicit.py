@@ -75,8 +75,10 @@ ROOT_MAX_ITER: int = 60
 ROOT_TIME_RTOL: float = 1e-14
 """The event search stops when its bracket or Newton step is below this times max(1, t)
 (τ): a few rounding units of t; below it the margin is noise from the integration."""
-ROOT_MARGIN_RTOL: float = 1e-12
-"""… or when the margin is below this times its threshold."""
+ROOT_MARGIN_RTOL: float = 1e-10
+"""… or when the margin is below this times its threshold: far below the stop's own
+accuracy, set by the integration's phase error (~rtol·t in time; on the registry's
+alignment stops it moves D by ~1e-6 of D_min)."""
 GATE_D_FRACTION: float = 0.1
 """Past ``D_min`` the closed loop is switched off by D = (1 − this)·D_min (so D stays above
 it and the field bounded)."""
