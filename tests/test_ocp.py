@@ -76,7 +76,7 @@ def test_D_keeps_one_sign_away_from_the_origin(paper_params: SwimmerParams, pape
 def test_exact_mode_reproduces_explicit_fields(line_problem, paper_model) -> None:
     prob = line_problem("exact")
     path, T = prob.path, prob.T_s
-    # Independent truth: the explicit method (scipy Radau on the closed loop, rtol 1e-8),
+    # Independent truth: the explicit method (CVODES on the closed loop, rtol 1e-10),
     # densely sampled; its field averaged over each control interval is what a
     # piecewise-constant field must converge to.
     ex = explicit.track(paper_model, path, T, options=explicit.ExplicitOptions(n_out=20001))
