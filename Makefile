@@ -26,8 +26,9 @@ clean:
 
 results: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m scenarios solve all --out results --quiet
-	MPLBACKEND=Agg $(PY) -m scenarios compare line --out results --quiet
-	MPLBACKEND=Agg $(PY) -m scenarios compare circle --out results --quiet
+	# a comparison row solved but not verified (exit 3) is a finding its table and figures show
+	MPLBACKEND=Agg $(PY) -m scenarios compare line --out results --quiet || test $$? -eq 3
+	MPLBACKEND=Agg $(PY) -m scenarios compare circle --out results --quiet || test $$? -eq 3
 	MPLBACKEND=Agg $(PY) -m scenarios controllability --out results --quiet
 	$(PY) -m scenarios readme --out results
 

@@ -51,7 +51,8 @@ from ocp.collocation import Grid, transcribe
 from ocp.files import atomic_write_text, to_json
 from ocp.problem import Problem
 from ocp.solution import Solution
-from ocp.solver import IpoptOptions, resimulate, solve
+from ocp.solver import IpoptOptions, solve
+from ocp.verdict import deviation_um, resimulate
 from scenarios.registry import get as get_scenario
 from scenarios.registry import registry
 
@@ -455,6 +456,12 @@ def _ipopt_timing(text: str) -> dict[str, dict[str, float]]:
     return out
 
 
+def _resim_error_ell(tr: Any, x_opt: np.ndarray, status: str) -> float:
+    """Largest distance (ℓ) between the decision vector's plan and its re-simulation."""
+    sol = tr.solution_from(x_opt, status=status, success=True)
+    return deviation_um(sol, resimulate(sol, tr.problem.model))[0] / sol.params.length_um
+
+
 def _harness(problem: Problem, grid: Grid, ipopt: IpoptOptions, jit: bool, max_iter: int | None = None, extra_ipopt: dict[str, Any] | None = None) -> dict[str, Any]:
     """The product's NLP (``transcribe``) solved from rest with the product's options and
     CasADi's full timing record (wall and CPU per callback, Ipopt's total) plus Ipopt's own
@@ -490,7 +497,7 @@ def _harness(problem: Problem, grid: Grid, ipopt: IpoptOptions, jit: bool, max_i
         "status": str(st.get("return_status")),
         "iterations": int(st.get("iter_count", -1)),
         "objective": float(res["f"]),
-        "resim_error_ell": float(resimulate(tr, x_opt)["resim_error_ell"]),
+        "resim_error_ell": _resim_error_ell(tr, x_opt, str(st.get("return_status"))),
         "solver_call_s": t_call,
         "t_wall_total": float(st.get("t_wall_total", math.nan)),
         "t_proc_total": float(st.get("t_proc_total", math.nan)),

@@ -8,7 +8,9 @@ Two needs, one guard:
   swap must wait until it is done (``ocp.files.StagedFolder``).
 
 :func:`stop_signals_deferred` does both: within the block, SIGINT and SIGTERM are recorded
-in the yielded list instead of acting.
+in the yielded list instead of acting. :func:`sigterm_as_interrupt` makes SIGTERM (what
+``timeout`` and ``kill`` send) raise KeyboardInterrupt like Ctrl-C, so that a terminated
+command saves what it has, as an interrupted one does (used by the command line).
 """
 
 from __future__ import annotations
@@ -51,4 +53,21 @@ def stop_signals_deferred() -> Iterator[list[int]]:
             signal.signal(s, handler if handler is not None else signal.SIG_DFL)
 
 
-__all__ = ["STOP_SIGNALS", "stop_signals_deferred"]
+def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt(f"signal {signal.Signals(signum).name}")
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block SIGTERM raises KeyboardInterrupt, as SIGINT does (main thread only)."""
+    if not _in_main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+
+
+__all__ = ["STOP_SIGNALS", "stop_signals_deferred", "sigterm_as_interrupt"]

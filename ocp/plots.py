@@ -5,12 +5,15 @@ in μm, times in s, fields in mT, D in units of D₀ (see :mod:`models.units`).
 
 * :func:`snapshots`: the swimmer (black) at several times along its path; the
   reference already done is solid, the part to come dotted (paper, Figs. 4, 5, 7, 9).
-* :func:`timeseries`: θ, α₁, α₂; H∥, H⊥; Hx, Hy against time (paper, Figs. 6, 8, 10).
+* :func:`timeseries`: θ, α₁, α₂; H∥, H⊥; Hx, Hy and the distance to the path against time
+  (paper, Figs. 6, 8, 10).
 * :func:`D_map`: D(α₁, α₂) over (−π, π)² with its zero at the origin (paper, Fig. 3).
 * :func:`animate`: a GIF of the swimmer moving along the path.
 
 The reference path and horizon are the Solution's own (``sol.path``, ``sol.horizon_s``);
-the swimmer's geometry is ``models.swimmer.joint_positions``.
+the swimmer's geometry is ``models.swimmer.joint_positions``. Where a Solution carries
+its re-simulation (``sol.resim``, see :mod:`ocp.verdict`), the re-simulated tracked point
+is drawn in red beside the plan, and :func:`verdict_note` puts the verdict in the title.
 """
 
 from __future__ import annotations
@@ -43,6 +46,28 @@ D_MAP_FLOOR: float = 1e-3
 """Smallest D (units D₀) resolved by the colours of :func:`D_map` (the default D_min)."""
 PATH_ZORDER: int = 5
 """Draw the reference above the swimmer so that short paths stay visible."""
+RESIM_COLOUR: str = "tab:red"
+"""The re-simulated trajectory."""
+RESIM_ZORDER: int = 6
+"""Draw the re-simulation above the path."""
+
+
+def verdict_note(sol: Any) -> str:
+    """One line for a figure title: how the re-simulation compares with the plan."""
+    verdict = getattr(sol, "verdict", "")
+    stats = getattr(sol, "stats", {})
+    if not getattr(sol, "success", True):
+        if sol.method == "explicit":  # stopped early: its status says why
+            return ""
+        return f"{verdict or 'solver failed: ' + sol.status} (last iterate, not a plan)"
+    if not verdict:
+        return ""
+    err = stats.get("resim_error_um")
+    if getattr(sol, "verified", False):
+        return f"verified: re-simulation and plan coincide to {err:.2g} um"
+    if verdict.startswith("unverified") and err is not None:
+        return f"UNVERIFIED: re-simulation (red) leaves the plan by {err:.3g} um"
+    return verdict
 
 
 def _draw_swimmer(ax: Any, params: SwimmerParams, z: np.ndarray, alpha: float = 1.0, lw: float = 2.0) -> None:
@@ -50,6 +75,14 @@ def _draw_swimmer(ax: Any, params: SwimmerParams, z: np.ndarray, alpha: float = 
     ax.plot(pts[:, 0], pts[:, 1], "-", color=SWIMMER_COLOUR, lw=lw, alpha=alpha, solid_capstyle="round")
     ax.plot(pts[1:-1, 0], pts[1:-1, 1], "o", color=SWIMMER_COLOUR, ms=2.5, alpha=alpha)
     ax.plot(pts[0, 0], pts[0, 1], "o", color=PATH_COLOUR, mec=SWIMMER_COLOUR, ms=4, alpha=alpha)
+
+
+def _draw_resim(ax: Any, sol: Any, t_now: float) -> None:
+    rs = getattr(sol, "resim", None)
+    if rs is None:
+        return
+    shown = rs.t <= t_now + 1e-15 * max(1.0, abs(t_now))
+    ax.plot(rs.Z[shown, 0], rs.Z[shown, 1], "--", color=RESIM_COLOUR, lw=1.2, label="re-simulated", zorder=RESIM_ZORDER)
 
 
 def _draw_reference(ax: Any, sol: Any, t_now: float, path: Path | None) -> None:
@@ -84,7 +117,8 @@ def snapshots(
     """The swimmer at ``n_snapshots`` evenly spaced times up to ``t_now_s``.
 
     The reference up to ``t_now_s`` (default: the solution's last time) is solid,
-    the rest of the horizon dotted; the tracked point's trajectory is thin black.
+    the rest of the horizon dotted; the tracked point's planned trajectory is thin black
+    and its re-simulation, when the Solution has one, dashed red.
     """
     if isinstance(n_snapshots, bool) or not isinstance(n_snapshots, (int, np.integer)) or n_snapshots < 1:
         raise ValueError(f"n_snapshots must be a positive integer, got {n_snapshots!r}")
@@ -96,7 +130,8 @@ def snapshots(
     _draw_reference(ax, sol, t_now, path)
     shown = sol.t <= t_now + 1e-15 * max(1.0, abs(t_now))
     if show_trajectory:
-        ax.plot(sol.Z[shown, 0], sol.Z[shown, 1], "-", color=SWIMMER_COLOUR, lw=0.5, alpha=0.5)
+        ax.plot(sol.Z[shown, 0], sol.Z[shown, 1], "-", color=SWIMMER_COLOUR, lw=0.5, alpha=0.5, label="plan")
+        _draw_resim(ax, sol, t_now)
     t_snap = np.linspace(float(sol.t[0]), t_now, int(n_snapshots)) if n_snapshots > 1 else np.array([t_now])
     Zs = sol.sample(t_snap)
     for k, z in enumerate(Zs):
@@ -106,23 +141,42 @@ def snapshots(
     ax.set_ylabel("y (μm)")
     ax.grid(True, lw=0.3, alpha=0.5)
     if title is None:
-        title = f"{sol.method}: {sol.status}, t = {t_now:.3g} s"
+        note = verdict_note(sol)
+        title = f"{sol.method}: {sol.status}, t = {t_now:.3g} s" + (f"\n{note}" if note else "")
     ax.set_title(title, fontsize=10)
     ax.legend(loc="best", fontsize=8)
     return fig
 
 
+def _distance_to_path(sol: Any) -> np.ndarray | None:
+    """|p − p_ref| (μm) on the Solution's times, from its path (or p_ref); None without one."""
+    if sol.path is not None:
+        return np.linalg.norm(sol.Z[:, :2] - sol.path.sample(sol.t), axis=1)
+    if sol.p_ref is not None:
+        return np.linalg.norm(sol.Z[:, :2] - sol.p_ref, axis=1)
+    return None
+
+
 def timeseries(sol: Any, axes: Sequence[Any] | None = None, title: str | None = None) -> Figure:
-    """θ, α_i (rad); H∥, H⊥ (mT); Hx, Hy (mT) against time (s), three panels."""
+    """θ, α_i (rad); H∥, H⊥ (mT); Hx, Hy (mT); and, when there is a path, the distance
+    of the tracked point from it (μm, re-simulated when the Solution has a re-simulation)
+    against time (s)."""
+    dist = _distance_to_path(sol)
+    rs = getattr(sol, "resim", None)
+    n_panels = 4 if dist is not None else 3
     if axes is None:
-        fig, axes = plt.subplots(3, 1, figsize=(6.5, 7.0), sharex=True)
+        fig, axes = plt.subplots(n_panels, 1, figsize=(6.5, 2.4 * n_panels), sharex=True)
     else:
         fig = axes[0].figure
     t = sol.t
-    ax0, ax1, ax2 = axes
+    ax0, ax1, ax2 = axes[0], axes[1], axes[2]
     ax0.plot(t, sol.Z[:, 2], label="θ")
     for j in range(sol.params.n_joints):
         ax0.plot(t, sol.Z[:, 3 + j], label=f"α{j + 1}")
+    if rs is not None:
+        ax0.plot(rs.t, rs.Z[:, 2], "--", color=RESIM_COLOUR, lw=0.8, label="re-simulated")
+        for j in range(sol.params.n_joints):
+            ax0.plot(rs.t, rs.Z[:, 3 + j], "--", color=RESIM_COLOUR, lw=0.8)
     ax0.set_ylabel("angle (rad)")
     draw = "steps-post" if sol.control == "piecewise_constant" else "default"
     ax1.plot(t, sol.H[:, 0], drawstyle=draw, label="H∥")
@@ -132,13 +186,24 @@ def timeseries(sol: Any, axes: Sequence[Any] | None = None, title: str | None = 
     ax2.plot(t, H_lab[:, 0], drawstyle=draw, label="Hx")
     ax2.plot(t, H_lab[:, 1], drawstyle=draw, label="Hy")
     ax2.set_ylabel("lab field (mT)")
-    ax2.set_xlabel("t (s)")
+    if dist is not None and len(axes) > 3:
+        ax3 = axes[3]
+        ax3.plot(t, dist, "-", color=SWIMMER_COLOUR, lw=0.8, label="plan")
+        rs_dist = _distance_to_path(rs) if rs is not None else None
+        if rs_dist is not None:
+            ax3.plot(rs.t, rs_dist, "--", color=RESIM_COLOUR, lw=1.2, label="re-simulated")
+        tube = sol.stats.get("verdict_tube_um") if hasattr(sol, "stats") else None
+        if tube:
+            ax3.axhline(float(tube), color=PATH_COLOUR, ls=":", lw=1.0, label=f"tube ε = {float(tube):g} μm")
+        ax3.set_ylabel("distance to path (μm)")
+    axes[-1].set_xlabel("t (s)")
     for ax in axes:
         ax.grid(True, lw=0.3, alpha=0.5)
         ax.legend(loc="best", fontsize=8)
         ax.axhline(0.0, color="0.6", lw=0.5)
     if title is None:
-        title = f"{sol.method}: {sol.status}"
+        note = verdict_note(sol)
+        title = f"{sol.method}: {sol.status}" + (f"\n{note}" if note else "")
     axes[0].set_title(title, fontsize=10)
     fig.tight_layout()
     return fig
@@ -209,6 +274,10 @@ def animate(
     pts = joint_positions(sol.params, sol.Z).reshape(-1, 2)
     if path is not None:
         pts = np.vstack([pts, path.sample(np.linspace(0.0, sol.horizon_s, DENSE_PATH_POINTS))])
+    rs = getattr(sol, "resim", None)
+    if rs is not None:
+        pts = np.vstack([pts, rs.Z[np.all(np.isfinite(rs.Z), axis=1), :2]])
+    note = verdict_note(sol)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     pad = 0.05 * float(np.max(hi - lo)) + 1e-9
     times = np.linspace(float(sol.t[0]), float(sol.t[-1]), int(n_frames))
@@ -217,13 +286,14 @@ def animate(
     def frame(k: int) -> list:
         ax.clear()
         _draw_reference(ax, sol, float(times[k]), path)
+        _draw_resim(ax, sol, float(times[k]))
         _draw_swimmer(ax, sol.params, Zs[k])
         ax.set_xlim(lo[0] - pad, hi[0] + pad)
         ax.set_ylim(lo[1] - pad, hi[1] + pad)
         ax.set_aspect("equal")
         ax.set_xlabel("x (μm)")
         ax.set_ylabel("y (μm)")
-        ax.set_title(f"t = {times[k]:.3e} s", fontsize=9)
+        ax.set_title(f"t = {times[k]:.3e} s" + (f"\n{note}" if note else ""), fontsize=9)
         return []
 
     anim = FuncAnimation(fig, frame, frames=int(n_frames), blit=False)
@@ -231,4 +301,4 @@ def animate(
     return fig
 
 
-__all__ = ["snapshots", "timeseries", "D_map", "animate"]
+__all__ = ["snapshots", "timeseries", "D_map", "animate", "verdict_note"]

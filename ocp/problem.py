@@ -31,6 +31,7 @@ from models.params import SwimmerParams
 from models.swimmer import SwimmerModel, as_model
 from models.validation import real_number
 from ocp.paths import Path
+from ocp.verdict import DEFAULT_TOL_ELL
 
 Mode = Literal["exact", "tube", "penalty", "point"]
 MODES: tuple[str, ...] = ("exact", "tube", "penalty", "point")
@@ -66,6 +67,9 @@ class Problem:
         theta0_rad: initial orientation (rad), or None for a free orientation.
         Z0: initial state (x μm, y μm, θ rad, α rad …); default the rest shape at the
             path's start (or at the origin in point mode) with θ = theta0_rad (0 if free).
+        resim_tol_um: the verdict's tolerance (μm): a plan is verified when its fields,
+            re-simulated, keep the swimmer within it of the plan (and of the tube or the
+            target); None for ``ocp.verdict.DEFAULT_TOL_ELL``·ℓ (1e-3 ℓ).
         model: the swimmer's CasADi Functions (derived from ``params``, not an argument;
             ``dataclasses.replace`` rebuilds it unless given ``params=problem.model``).
     """
@@ -83,6 +87,7 @@ class Problem:
     rest_at_end: bool = False
     theta0_rad: float | None = 0.0
     Z0: tuple[float, ...] | None = field(default=None)
+    resim_tol_um: float | None = None
     model: SwimmerModel = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -139,6 +144,11 @@ class Problem:
             raise ValueError(f"rest_at_end must be a bool, got {self.rest_at_end!r}")
         if self.theta0_rad is not None:
             object.__setattr__(self, "theta0_rad", real_number("theta0_rad", self.theta0_rad))
+        if self.resim_tol_um is not None:
+            tol = real_number("resim_tol_um", self.resim_tol_um)
+            if tol <= 0:
+                raise ValueError(f"resim_tol_um must be positive, got {self.resim_tol_um!r}")
+            object.__setattr__(self, "resim_tol_um", tol)
         self._check_initial_state()
         self.validate_start()
         alpha0 = self.initial_state[3:]
@@ -170,6 +180,13 @@ class Problem:
         object.__setattr__(self, "Z0", z)
 
     # ---- derived ------------------------------------------------------------------
+    @property
+    def resim_tolerance_um(self) -> float:
+        """The verdict's tolerance in μm (resim_tol_um, or DEFAULT_TOL_ELL·ℓ)."""
+        if self.resim_tol_um is not None:
+            return self.resim_tol_um
+        return DEFAULT_TOL_ELL * self.params.length_um
+
     @cached_property
     def max_reachable_D(self) -> float:
         """Largest D(α) (units D₀) on a grid of the allowed box |α_i| ≤ π − margin."""

@@ -3,9 +3,11 @@
 Physical units throughout (s, μm, rad, mT). A Solution holds the time grid, the states
 at its times, the body-frame field (row k applied on [t_k, t_{k+1}) for piecewise
 constant fields, the sampled value for continuous ones), the reference path and horizon
-of its problem, figures of merit and solver statistics. It saves itself as ``STEM.csv``
-(the trajectory, columns ``t,x,y,theta,alpha1,…,H_par,H_perp,Hx,Hy``) and ``STEM.json``
-(everything else, the path as its dict), each written atomically, and loads back.
+of its problem, figures of merit, solver statistics and the verdict of its
+re-simulation (:mod:`ocp.verdict`). It saves itself as ``STEM.csv`` (the trajectory,
+columns ``t,x,y,theta,alpha1,…,H_par,H_perp,Hx,Hy``) and ``STEM.json`` (everything
+else), with its re-simulated trajectory, when it has one, beside it as
+``STEM_resim.csv``/``.json``; each file is written atomically, and it loads back.
 """
 
 from __future__ import annotations
@@ -23,7 +25,10 @@ from ocp.files import atomic_write_text, jsonable, to_json
 from ocp.paths import Path, path_from_dict
 
 SOLUTION_FORMAT_VERSION: int = 2
-"""Version 2 adds the path and the horizon (version 1 files still load: without them)."""
+"""Version 2 adds the path, the horizon, the verdict and the re-simulation (version 1
+files still load: without them)."""
+RESIM_SUFFIX: str = "_resim"
+"""Stem suffix of the re-simulated trajectory's files."""
 STATS_IN_SUMMARY: tuple[str, ...] = (
     "iterations",
     "objective",
@@ -31,9 +36,20 @@ STATS_IN_SUMMARY: tuple[str, ...] = (
     "return_status",
     "hint",
     "init",
+    "init_requested",
+    "attempts",
     "resim_error_um",
     "resim_error_ell",
+    "resim_error_t_s",
+    "resim_path_distance_um",
+    "resim_end_miss_um",
+    "resim_tol_um",
     "resim_status",
+    "open_loop_growth",
+    "open_loop_growth_from_s",
+    "open_loop_growth_to_s",
+    "open_loop_tenfold_time_s",
+    "open_loop_warning",
 )
 """Statistics copied into :meth:`Solution.summary` (None where a method has none)."""
 
@@ -43,7 +59,7 @@ class Solution:
     """A trajectory with its fields, from any method (construct with keywords).
 
     Attributes:
-        method: "explicit", "ocp", "linear", …
+        method: "explicit", "ocp", "linear", "resim", …
         params: the swimmer.
         t: times (s), shape (K,).
         Z: states (K, n+2): x, y in μm, angles in rad.
@@ -56,6 +72,9 @@ class Solution:
         path: the problem's reference path, or None (point-to-point, linear steering).
         T_s: the problem's horizon (s), or None (then the last time is the horizon).
         energy_mT2_s: ∫|H|² dt in mT²·s.
+        verified: the fields, re-simulated, do what the Solution claims (ocp.verdict).
+        verdict: "verified", "unverified: …", "solver failed: …", or "" (not judged).
+        resim: the re-simulated trajectory (a Solution, method "resim"), or None.
         stats: solver statistics and figures of merit (JSON-serialisable).
         collocation: optional collocation data to sample between grid points:
             {"tau": (d+1,) local points in [0, 1] starting with 0,
@@ -77,6 +96,9 @@ class Solution:
     path: Path | None = None
     T_s: float | None = None
     energy_mT2_s: float = float("nan")
+    verified: bool = False
+    verdict: str = ""
+    resim: "Solution | None" = None
     stats: dict[str, Any] = field(default_factory=dict)
     collocation: dict[str, Any] | None = None
 
@@ -125,6 +147,8 @@ class Solution:
             "method": self.method,
             "status": self.status,
             "success": bool(self.success),
+            "verified": bool(self.verified),
+            "verdict": self.verdict,
             "control": self.control,
             "energy_mT2_s": self.energy_mT2_s,
             "max_field_mT": self.max_field_mT,
@@ -172,14 +196,16 @@ class Solution:
         lines += [",".join(f"{v:.12g}" for v in row) for row in data]
         return "\n".join(lines) + "\n"
 
-    def to_dict(self) -> dict[str, Any]:
-        """Everything but the CSV columns."""
+    def to_dict(self, resim_stem: str | None = None) -> dict[str, Any]:
+        """Everything but the CSV columns (``resim_stem``: the re-simulation's file stem)."""
         return {
             "format_version": SOLUTION_FORMAT_VERSION,
             "method": self.method,
             "params": self.params.to_dict(),
             "status": self.status,
             "success": self.success,
+            "verified": self.verified,
+            "verdict": self.verdict,
             "control": self.control,
             "path": None if self.path is None else self.path.to_dict(),
             "T_s": self.T_s,
@@ -189,20 +215,26 @@ class Solution:
             "D": self.D,
             "p_ref_um": None if self.p_ref is None else self.p_ref,
             "collocation": self.collocation,
+            "resim": resim_stem,
         }
 
     def save(self, stem: str | os.PathLike) -> tuple[FsPath, FsPath]:
-        """Write ``STEM.csv`` and ``STEM.json`` atomically; returns both paths."""
+        """Write ``STEM.csv`` and ``STEM.json`` atomically (and, with a re-simulation,
+        ``STEM_resim.csv``/``.json`` first); returns the paths of the first two."""
         stem = FsPath(stem)
         csv_path, json_path = stem.with_suffix(".csv"), stem.with_suffix(".json")
-        csv_text, json_text = self.to_csv_text(), to_json(self.to_dict())
+        resim_stem = None
+        if self.resim is not None:
+            resim_stem = stem.name + RESIM_SUFFIX
+            self.resim.save(stem.with_name(resim_stem))
+        csv_text, json_text = self.to_csv_text(), to_json(self.to_dict(resim_stem))
         atomic_write_text(csv_path, csv_text)
         atomic_write_text(json_path, json_text)
         return csv_path, json_path
 
     @classmethod
     def load(cls, stem: str | os.PathLike) -> "Solution":
-        """Read a Solution written by :meth:`save`."""
+        """Read a Solution written by :meth:`save` (with its re-simulation, if saved)."""
         stem = FsPath(stem)
         meta = json.loads(stem.with_suffix(".json").read_text(encoding="utf-8"))
         params = SwimmerParams.from_dict(meta["params"])
@@ -213,6 +245,7 @@ class Solution:
         D = np.asarray([np.nan if d is None else d for d in meta["D"]], dtype=float)
         energy = meta.get("energy_mT2_s")
         path = None if meta.get("path") is None else path_from_dict(meta["path"])
+        resim = None if not meta.get("resim") else cls.load(stem.with_name(meta["resim"]))
         return cls(
             method=meta["method"],
             params=params,
@@ -227,6 +260,9 @@ class Solution:
             path=path,
             T_s=meta.get("T_s"),
             energy_mT2_s=float("nan") if energy is None else float(energy),
+            verified=bool(meta.get("verified", False)),
+            verdict=str(meta.get("verdict", "")),
+            resim=resim,
             stats=meta.get("stats", {}),
             collocation=meta.get("collocation"),
         )

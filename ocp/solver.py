@@ -1,11 +1,16 @@
-"""Solve a :class:`ocp.problem.Problem` with Ipopt on a collocation grid, and check the
-result by re-simulating its fields with CVODES.
+"""Solve a :class:`ocp.problem.Problem` with Ipopt on a collocation grid, and judge the
+result by re-simulating its fields (:mod:`ocp.verdict`).
 
 ``solve`` returns a :class:`ocp.solution.Solution` (method "ocp", piecewise-constant
 fields) whatever Ipopt reports. The solver decides ``status`` and ``success`` once
 (:func:`ipopt_outcome`): success for "Solve_Succeeded" and "Solved_To_Acceptable_Level"
 (``ACCEPTED_STATUSES``); on failure the Solution carries the last iterate, ``status`` is
-Ipopt's return status and ``stats["hint"]`` says what to try (``FAILURE_HINTS``).
+Ipopt's return status and ``stats["hint"]`` says what to try (``FAILURE_HINTS``, with a
+number where a field bound is the likely cause). Then the verdict decides ``verified``:
+success is not enough (see :func:`ocp.verdict.judge`).
+
+A failed warm start can fall back (``fallback=True``): the other starts of INIT_KINDS are
+tried in turn on the same transcription, and ``stats["init"]`` names the start that won.
 
 Ctrl-C (SIGINT) or SIGTERM during Ipopt is honoured at the next iteration: for the
 duration of the Ipopt call (main thread only) the signal is recorded instead of acting
@@ -19,29 +24,25 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import MISSING, asdict, dataclass, fields
+from dataclasses import MISSING, asdict, dataclass, fields, replace
 from types import MappingProxyType
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from models.simulate import simulate_nd
 from ocp.collocation import Grid, Transcription, transcribe
 from ocp.interrupts import stop_signals_deferred
 from ocp.problem import Problem
 from ocp.solution import Solution
+from ocp.verdict import judge, with_verdict
 
 ACCEPTED_STATUSES: tuple[str, ...] = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 """Ipopt return statuses counted as success."""
 PROGRESS_EVERY: int = 10
 """Ipopt iterations between two progress lines."""
-RESIM_RTOL: float = 1e-10
-"""CVODES relative tolerance of the re-simulation."""
-RESIM_ATOL: float = 1e-12
-"""CVODES absolute tolerance of the re-simulation (ℓ, rad)."""
 INIT_KINDS: tuple[str, ...] = ("rest", "explicit", "cascade")
-"""The named initial guesses."""
+"""The named initial guesses (and the order in which a failed start falls back)."""
 JIT_AUTO_ELEMENTS: int = 200
 """With jit="auto", compile the element Functions from this many collocation elements on:
 measured break-even of the 1.3-1.9 s compile against the evaluation time saved lies
@@ -58,7 +59,7 @@ FAILURE_HINTS: Mapping[str, str] = MappingProxyType(
         "Maximum_Iterations_Exceeded": (
             "Ipopt hit its iteration limit; raise --max-iter, or warm-start with --init explicit or cascade"
         ),
-        "Maximum_WallTime_Exceeded": "Ipopt hit its wall-time limit (max_wall_time_s); raise it or use a smaller N",
+        "Maximum_WallTime_Exceeded": "Ipopt hit its wall-time limit; raise --max-wall-time or use a smaller N",
         "Maximum_CpuTime_Exceeded": "Ipopt hit its CPU-time limit; raise it or use a smaller N",
         "Restoration_Failed": (
             "Ipopt could not get back to a feasible point from this iterate; try another --init, "
@@ -85,11 +86,15 @@ FAILURE_HINTS: Mapping[str, str] = MappingProxyType(
 """One sentence per Ipopt failure status: what it usually means here and what to try."""
 GENERIC_HINT: str = "Ipopt did not converge; try another --init, a different N or looser tolerances"
 """Hint for an Ipopt failure status missing from FAILURE_HINTS."""
-NO_RESIM_STATUSES: frozenset[str] = frozenset({"Invalid_Number_Detected", "Diverging_Iterates"})
-"""Ipopt statuses whose last iterate is not worth re-simulating (non-finite or exploding)."""
-SAME_TIME_REL: float = 1e-12
-"""Times closer than this (relative to max(1, T/τ)) are one re-simulation output time
-(a Radau element's last point and the next element's start)."""
+FIELD_BOUND_STATUSES: frozenset[str] = frozenset(
+    {"Infeasible_Problem_Detected", "Restoration_Failed", "Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small"}
+)
+"""Failures for which, when |H| ≤ Hmax is imposed, the hint measures the field the problem needs."""
+NO_FALLBACK_STATUSES: frozenset[str] = frozenset({"Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded"})
+"""Failures after which no other start is tried: the time budget the user gave is spent."""
+HINT_LINEAR_INTERVALS: int = 50
+"""Field intervals of the linearised least-bound estimate in the point-mode hint (the
+controllability study's point-to-point grid, scenarios/controllability.py)."""
 
 
 @dataclass(frozen=True)
@@ -174,6 +179,48 @@ def ipopt_outcome(return_status: str, interrupted: bool = False) -> Outcome:
     )
 
 
+def field_bound_hint(problem: Problem, explicit: Solution | None = None) -> str:
+    """A number to act on when a problem with |H| ≤ Hmax fails ("" without a bound).
+
+    With a path: the largest field exact tracking needs (the explicit method, ``explicit``
+    or computed now); exact tracking lies in every tube, so a bound above it is feasible up
+    to the piecewise-constant discretisation. In point mode from rest at the origin: the
+    least bound for which the linearised swimmer reaches the target (a convex problem,
+    ``ocp.linear.min_peak_field_mT``; valid while the target is small, below ~0.3 μm).
+    """
+    if problem.hmax_mT is None:
+        return ""
+    hmax = problem.hmax_mT
+    if problem.path is not None:
+        try:
+            ex = explicit if explicit is not None else explicit_guess(problem)
+        except ValueError:  # a start the explicit method cannot take (off the path)
+            return ""
+        need = ex.max_field_mT
+        if ex.status != "completed":
+            t_tau = ex.t[-1] / problem.params.scales.time_s
+            return (f"exact tracking of this path stops ({ex.status}) at t = {ex.t[-1]:.4g} s ({t_tau:.3g} tau) with "
+                    f"max|H| = {need:.4g} mT, so it gives no feasible bound; Hmax = {hmax:.4g} mT")
+        if need > hmax:
+            return (f"exact tracking of this path needs max|H| = {need:.4g} mT (explicit method), above Hmax = "
+                    f"{hmax:.4g} mT: with --hmax {math.ceil(need)} the problem has a feasible point")
+        return (f"exact tracking needs only max|H| = {need:.4g} mT, within Hmax = {hmax:.4g} mT: the field bound is "
+                "not the cause; look at delta, eps or the horizon")
+    z0 = problem.initial_state
+    at_rest = np.allclose(z0, problem.params.rest_state(0.0, 0.0, 0.0))
+    if problem.mode != "point" or not at_rest:
+        return ""
+    from ocp import linear
+
+    try:
+        need = linear.min_peak_field_mT(problem.model, problem.target_um, problem.T_s, HINT_LINEAR_INTERVALS)
+    except (ValueError, RuntimeError):
+        return ""
+    side = "above" if need > hmax else "within"
+    return (f"the linearised swimmer needs max|H| >= {need:.4g} mT to reach the target in T (least bound, "
+            f"convex problem), {side} Hmax = {hmax:.4g} mT")
+
+
 def _check_ipopt_options(ipopt: Any) -> None:
     """ValueError naming the field and value of an IpoptOptions field of the wrong kind
     (the value ranges are Ipopt's to check: see :func:`_build_solver`)."""
@@ -223,16 +270,6 @@ def _check_transcribed_path(tr: Transcription) -> None:
             raise ValueError(f"path {name}.position is not finite at {label} point {bad} of the grid: {arr[bad].tolist()}")
     if not math.isfinite(float(tr.field_scale)):
         raise ValueError(f"path {name}: its velocity is not finite on [0, T_s] (field scale {tr.field_scale!r})")
-
-
-def _skipped_resimulation(reason: str) -> dict[str, Any]:
-    return {
-        "resim_error_ell": float("nan"),
-        "resim_error_um": float("nan"),
-        "resim_error_end_ell": float("nan"),
-        "resim_state_error_max": float("nan"),
-        "resim_status": f"skipped: {reason}",
-    }
 
 
 class _Progress(ca.Callback):
@@ -444,7 +481,7 @@ def initial_guess(built: _Built, init: str | Solution) -> tuple[np.ndarray | Sol
         info["init_explicit_t_end_s"] = float(guess.t[-1])
         return guess_from_solution(tr, guess), info
     coarse_grid = built.grid.halved()
-    coarse = _attempt(_build(problem, coarse_grid, built.ipopt, None, built.jit), "rest")
+    coarse = _solve_unjudged(_build(problem, coarse_grid, built.ipopt, None, built.jit), ["rest"])
     if coarse.status == INTERRUPTED_STATUS:  # what exists is the coarse iterate
         coarse.stats["interrupted_in"] = f"cascade: the N = {coarse_grid.N} solve"
         return coarse, info
@@ -467,19 +504,7 @@ def _run_ipopt(built: _Built, x0: np.ndarray, info: dict[str, Any], init_time: f
     g_opt = np.asarray(result["g"], dtype=float).ravel()
     eval_keys = [k for k in st if k.startswith("t_wall_nlp_")]
     viol = float(np.max(np.concatenate([[0.0], tr.lbg - g_opt, g_opt - tr.ubg])))
-    status = str(st.get("return_status", "unknown"))
-    interrupted = bool(stop_requests)
-    if interrupted:
-        resim = _skipped_resimulation("interrupted")
-    elif status in NO_RESIM_STATUSES or not np.all(np.isfinite(x_opt)):
-        resim = _skipped_resimulation(f"Ipopt status {status}")
-    else:
-        try:
-            resim = resimulate(tr, x_opt)
-        except KeyboardInterrupt:
-            interrupted = True
-            resim = _skipped_resimulation("interrupted")
-    outcome = ipopt_outcome(status, interrupted)
+    outcome = ipopt_outcome(str(st.get("return_status", "unknown")), bool(stop_requests))
     stats: dict[str, Any] = {
         "iterations": int(st.get("iter_count", -1)),
         "objective": float(result["f"]),
@@ -496,7 +521,6 @@ def _run_ipopt(built: _Built, x0: np.ndarray, info: dict[str, Any], init_time: f
         "interrupted": outcome.interrupted,
         "hint": outcome.hint,
         **info,
-        **resim,
     }
     return tr.solution_from(x_opt, stats, status=outcome.status, success=outcome.success)
 
@@ -509,35 +533,31 @@ def _attempt(built: _Built, init: str | Solution) -> Solution:
     return _run_ipopt(built, x0, info, time.perf_counter() - t_init)
 
 
-# ---- re-simulation ----------------------------------------------------------------------
-def resimulate(tr: Transcription, x_opt: np.ndarray) -> dict[str, Any]:
-    """Re-simulate the optimal piecewise-constant fields with CVODES (tight tolerances).
+def _solve_unjudged(built: _Built, starts: list[str | Solution]) -> Solution:
+    """Try ``starts`` in turn until one succeeds (or a stop is requested, or a time limit is
+    hit: NO_FALLBACK_STATUSES); the winner, or the first start's failure, with every attempt
+    recorded when there was more than one."""
+    attempts: list[dict[str, Any]] = []
+    first: Solution | None = None
+    sol: Solution | None = None
+    for init in starts:
+        sol = _attempt(built, init)
+        first = sol if first is None else first
+        attempts.append({k: sol.stats.get(k) for k in ("init", "iterations", "wall_time_s")} | {"status": sol.status})
+        if sol.success or sol.status == INTERRUPTED_STATUS or sol.status in NO_FALLBACK_STATUSES:
+            break
+    assert sol is not None and first is not None
+    out = sol if (sol.success or sol.status == INTERRUPTED_STATUS) else first
+    if len(attempts) > 1:
+        out.stats["attempts"] = attempts
+        out.stats["init_requested"] = attempts[0]["init"]
+    return out
 
-    Returns the max over mesh and collocation times of |p_resim − p_colloc| (ℓ and μm),
-    the max state deviation, and the integrator's status.
-    """
-    lay = tr.layout
-    Xm, Xc, _ = lay.unpack(x_opt)
-    H = tr.fields(x_opt)[tr.control_of_element]  # per element
-    # all distinct times: element starts, collocation points, final time
-    t_all = np.concatenate([tr.mesh, tr.t_colloc])
-    Z_all = np.concatenate([Xm, Xc])
-    order = np.argsort(t_all, kind="stable")
-    t_all, Z_all = t_all[order], Z_all[order]
-    keep = np.concatenate([[True], np.diff(t_all) > SAME_TIME_REL * max(1.0, tr.problem.T_nd)])
-    t_all, Z_all = t_all[keep], Z_all[keep]
-    elem = np.clip(np.searchsorted(tr.mesh, t_all[:-1], side="right") - 1, 0, lay.Ne - 1)
-    res = simulate_nd(tr.problem.model, Xm[0], t_all, H[elem], frame="body", kind="pwc", rtol=RESIM_RTOL, atol=RESIM_ATOL)
-    dev = res.Z - Z_all
-    pos = np.linalg.norm(dev[:, :2], axis=1)
-    err = float(np.nanmax(pos)) if res.success else float("inf")
-    return {
-        "resim_error_ell": err,
-        "resim_error_um": err * tr.problem.params.scales.length_um,
-        "resim_error_end_ell": float(pos[-1]) if res.success else float("inf"),
-        "resim_state_error_max": float(np.nanmax(np.abs(dev))) if res.success else float("inf"),
-        "resim_status": res.status,
-    }
+
+def _fallback_starts(problem: Problem, init: str | Solution) -> list[str | Solution]:
+    """``init`` first, then every other start of INIT_KINDS that applies."""
+    others = [k for k in INIT_KINDS if k != init and not (k == "explicit" and problem.path is None)]
+    return [init, *others]
 
 
 # ---- solve ------------------------------------------------------------------------------
@@ -549,8 +569,11 @@ def solve(
     progress: bool | Callable[[dict[str, float]], None] | None = None,
     *,
     jit: bool | str = "auto",
+    fallback: bool = False,
+    verdict: bool = True,
+    explicit: Solution | None = None,
 ) -> Solution:
-    """Transcribe, solve with Ipopt, re-simulate; a :class:`Solution` in physical units.
+    """Transcribe, solve with Ipopt, judge by re-simulation; a :class:`Solution` in physical units.
 
     Args:
         problem: what to solve.
@@ -566,16 +589,26 @@ def solve(
             :func:`ocp.collocation.transcribe`): 1-2 s more to build, about 6 times less
             time in function evaluations. "auto" (default) compiles from
             JIT_AUTO_ELEMENTS collocation elements on, where it pays for itself.
+        fallback: when the solve from ``init`` fails, try the other starts of INIT_KINDS
+            (in that order) before reporting the failure (not after a time limit);
+            stats["attempts"] lists them.
+        verdict: judge the result (:func:`ocp.verdict.judge`: re-simulation, tube or
+            target, open-loop growth); without it ``verified`` stays False.
+        explicit: the explicit method's Solution on this problem, if already computed (with
+            the caller's stopping rules): the "explicit" start and the field-bound hint use
+            it instead of running the method again.
 
     The stats dict holds return_status (Ipopt's), interrupted, hint (one sentence, "" on
     success), iterations, objective, wall_time_s, build_time_s, nlp_eval_s (s in all of
-    Ipopt's function evaluations), init, init_iterations (the N/2 solve of a cascade),
-    resim_error_ell, resim_error_um, resim_status.
+    Ipopt's function evaluations), init (the start that produced the Solution),
+    init_iterations (the N/2 solve of a cascade), and the verdict's figures
+    (resim_error_um, resim_error_ell, open_loop_growth, …).
 
     Ctrl-C or SIGTERM during Ipopt stops it at the next iteration; the Solution then has
-    status "interrupted" and the last iterate (not re-simulated). Ctrl-C during the
-    explicit initial guess raises KeyboardInterrupt as usual; during the re-simulation it
-    is caught and the Solution is returned as interrupted. Bad arguments are a ValueError.
+    status "interrupted", the last iterate and the verdict "solver failed: interrupted".
+    Ctrl-C during the explicit initial guess raises KeyboardInterrupt as usual; during the
+    verdict it is caught and the Solution is returned as interrupted. Bad arguments are a
+    ValueError.
     """
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be an ocp.problem.Problem, got {type(problem).__name__}")
@@ -590,4 +623,20 @@ def solve(
         jit = grid.n_elements >= JIT_AUTO_ELEMENTS
     if not isinstance(jit, (bool, np.bool_)):
         raise ValueError(f"jit must be a bool or 'auto', got {jit!r}")
-    return _attempt(_build(problem, grid, ipopt, progress, bool(jit)), init)
+    if explicit is not None and not isinstance(explicit, Solution):
+        raise ValueError(f"explicit must be a Solution or None, got {type(explicit).__name__}")
+    built = _build(problem, grid, ipopt, progress, bool(jit))
+    built.explicit = explicit
+    starts = _fallback_starts(problem, init) if fallback else [init]
+    sol = _solve_unjudged(built, starts)
+    if not sol.success and sol.status != INTERRUPTED_STATUS and sol.stats.get("return_status") in FIELD_BOUND_STATUSES:
+        number = field_bound_hint(problem, built.explicit)
+        if number:
+            sol.stats["hint"] = f"{sol.stats['hint']}; {number}"
+    if not verdict:
+        return sol
+    try:
+        return with_verdict(sol, judge(sol, problem))
+    except KeyboardInterrupt:  # during the verdict: the run stops, the iterate is not judged
+        stats = {**sol.stats, "interrupted": True, "hint": INTERRUPTED_HINT, "resim_status": "skipped: interrupted"}
+        return replace(sol, status=INTERRUPTED_STATUS, success=False, stats=stats)

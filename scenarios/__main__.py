@@ -1,7 +1,10 @@
 """Command line: ``python -m scenarios {list,solve,compare,controllability,readme,regression}``.
 
-Exit status: 0 success; 1 a solver failed (Ipopt's status on one line); 2 bad input (the bad
-value named); 130 interrupted (what was computed is saved, marked "interrupted").
+Exit status: 0 success (every optimal control verified); 1 a solver failed (Ipopt's status
+on one line); 2 bad input (the bad value named); 3 a plan was solved but not verified (its
+fields, re-simulated, leave the plan, the tube or the target: which check and what to try
+on one line); 130 interrupted by Ctrl-C or SIGTERM (what was computed is saved, marked
+"interrupted").
 """
 
 from __future__ import annotations
@@ -9,16 +12,19 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 from pathlib import Path as FsPath
 from typing import Any
 
 EXIT_OK = 0
 EXIT_SOLVER_FAILED = 1
 EXIT_BAD_INPUT = 2
+EXIT_UNVERIFIED = 3
 EXIT_INTERRUPTED = 130
 DEFAULT_OUT = FsPath("results")
 OVERRIDE_KEYS: tuple[str, ...] = (
     "N", "degree", "scheme", "elements", "mode", "eps_um", "weight", "delta", "hmax_mT", "init", "max_iter",
+    "max_wall_time_s", "resim_tol_um",
 )
 """Options of ``solve`` that override a scenario's optimal-control settings."""
 
@@ -45,15 +51,27 @@ def _float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
 
 
+def _nearest_existing(path: FsPath) -> FsPath:
+    probe = FsPath(path)
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    return probe
+
+
 def _check_out(out: FsPath) -> None:
-    """ValueError unless results can be written under ``out`` (checked before any work)."""
+    """ValueError unless results can be written under ``out`` (checked before any work, by
+    creating and removing a hidden folder in its nearest existing ancestor: permissions
+    alone do not tell, e.g. under /proc or /sys, or on a read-only file system)."""
     probe = FsPath(out)
     if probe.exists() and not probe.is_dir():
         raise ValueError(f"--out {str(out)!r} exists and is not a folder")
-    while not probe.exists():  # the nearest existing ancestor must be a writable folder
-        probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
-        raise ValueError(f"--out {str(out)!r}: cannot write under {str(probe)!r}")
+    base = _nearest_existing(probe)
+    if not base.is_dir():
+        raise ValueError(f"--out {str(out)!r}: {str(base)!r} is not a folder")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".write-probe.", dir=base))
+    except OSError as err:
+        raise ValueError(f"--out {str(out)!r}: cannot write under {str(base)!r} ({err.strerror or err})") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -74,8 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser(
         "solve",
         parents=common,
-        help="explicit method, then optimal control; save results",
-        description="Run the explicit method, then the optimal control warm-started as asked, save results/NAME/.",
+        help="explicit method, then optimal control; judge and save results",
+        description="Run the explicit method, then the optimal control warm-started as asked, judge both by "
+        "re-simulation, save results/NAME/.",
     )
     s.add_argument("name", help="scenario name, 'all', or a path to a scenario .toml file")
     s.add_argument("--N", type=_positive_int, help="control intervals")
@@ -87,8 +106,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--weight", type=_float, help="penalty weight w (nondimensional)")
     s.add_argument("--delta", type=_float, help="lower bound on D (units D0)")
     s.add_argument("--hmax", type=_float, dest="hmax_mT", help="bound on |H| (mT)")
-    s.add_argument("--init", choices=INIT_KINDS, help="initial guess")
+    s.add_argument("--init", choices=INIT_KINDS, help="initial guess (a failed start falls back to the others)")
     s.add_argument("--max-iter", type=_positive_int, dest="max_iter", help="Ipopt iteration limit")
+    s.add_argument("--max-wall-time", type=_float, dest="max_wall_time_s", help="Ipopt wall-time limit (s)")
+    s.add_argument("--resim-tol", type=_float, dest="resim_tol_um",
+                   help="verdict tolerance (um): how far the re-simulation may leave the plan (default 1e-3 l)")
     s.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
 
     c = sub.add_parser(
@@ -130,14 +152,18 @@ def _cmd_list() -> int:
 
 
 def _report(name: str, res: Any) -> int:
-    """One line on standard error for a run whose optimal control failed; its exit status."""
+    """One line on standard error for a run that is not verified; its exit status."""
     oc = res.ocp
-    if res.status == "completed":
+    if res.status == "verified":
         return EXIT_OK
-    st = oc.status if oc is not None else "not run"
-    hint = oc.stats.get("hint", "") if oc is not None else ""
-    print(f"[{name}] optimal control failed: Ipopt status {st}{'; ' + hint if hint else ''}", file=sys.stderr)
-    return EXIT_SOLVER_FAILED
+    if res.status == "ocp_failed":
+        st = oc.status if oc is not None else "not run"
+        hint = oc.stats.get("hint", "") if oc is not None else ""
+        print(f"[{name}] optimal control failed: Ipopt status {st}{'; ' + hint if hint else ''}", file=sys.stderr)
+        return EXIT_SOLVER_FAILED
+    hint = oc.stats.get("verdict_hint", "")
+    print(f"[{name}] {oc.verdict}{'; try: ' + hint if hint else ''}", file=sys.stderr)
+    return EXIT_UNVERIFIED
 
 
 def _cmd_solve(args: argparse.Namespace) -> int:
@@ -163,7 +189,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
             print(f"[{sc.name}] interrupted: partial results saved with status 'interrupted'", file=sys.stderr)
             return EXIT_INTERRUPTED
         codes.append(_report(sc.name, res))
-    return max(codes, default=EXIT_OK)
+    # a failure outranks an unverified plan: both are reported, the worse one is the status
+    return EXIT_SOLVER_FAILED if EXIT_SOLVER_FAILED in codes else max(codes, default=EXIT_OK)
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -177,10 +204,15 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if table.get("interrupted"):
         print(f"[{sc.name}] interrupted: the rows computed so far are saved with status 'interrupted'", file=sys.stderr)
         return EXIT_INTERRUPTED
-    failed = [k for k, r in table["rows"].items() if k != "explicit" and not r["success"]]
+    rows = {k: r for k, r in table["rows"].items() if k != "explicit"}
+    failed = [k for k, r in rows.items() if not r["success"]]
+    unverified = [k for k, r in rows.items() if r["success"] and not r["verified"]]
     if failed:
         print(f"[{sc.name}] not solved: {', '.join(failed)}", file=sys.stderr)
         return EXIT_SOLVER_FAILED
+    if unverified:
+        print(f"[{sc.name}] solved but not verified by re-simulation: {', '.join(unverified)}", file=sys.stderr)
+        return EXIT_UNVERIFIED
     return EXIT_OK
 
 
@@ -217,6 +249,8 @@ def _use_file_backend() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from ocp.interrupts import sigterm_as_interrupt
+
     args = build_parser().parse_args(argv)
     _use_file_backend()
     handler = {
@@ -228,7 +262,8 @@ def main(argv: list[str] | None = None) -> int:
         "regression": lambda: _cmd_regression(args),
     }[args.command]
     try:
-        return handler()
+        with sigterm_as_interrupt():
+            return handler()
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -1,12 +1,15 @@
 """Named scenarios, as data: one small TOML file each in ``scenarios/data/``.
 
 A scenario file holds the swimmer (the Table values unless overridden), the reference path
-(any :mod:`ocp.paths` type, by its fields), the horizon, the explicit method's stopping
-rules and the optimal-control settings (problem and grid). Example::
+(any :mod:`ocp.paths` type, by its fields), the horizon, optionally the start state, the
+explicit method's stopping rules and the optimal-control settings (problem and grid); the
+README's "Scenario files" section describes it for users. Example::
 
     description = "A small circle back to its start"
     T_s = 1.494e-3
     theta0_rad = 0.0
+    # Z0 = [0.0, 0.0, 0.0, 0.0, 0.785]   # optional start (x um, y um, theta, alpha1, alpha2 rad);
+    #                                     # default: rest shape on the path's start, heading theta0_rad
 
     [swimmer]                     # SwimmerParams fields; the Table values by default
     rest_angles_rad = [0.0, 0.7853981634]
@@ -19,9 +22,9 @@ rules and the optimal-control settings (problem and grid). Example::
     [explicit]                    # ocp.explicit.ExplicitOptions fields
     D_min = 1e-3
 
-    [ocp]                         # ocp.problem.Problem fields (mode, eps_um, …) and
+    [ocp]                         # ocp.problem.Problem fields (mode, eps_um, resim_tol_um, …),
     mode = "tube"                 # grid fields (N, degree, scheme, elements, grading),
-    eps_um = 0.5                  # plus init and max_iter
+    eps_um = 0.5                  # plus init, max_iter and max_wall_time_s
     N = 100
 
     [compare]
@@ -46,21 +49,20 @@ from typing import Any
 from models.params import SwimmerParams
 from models.swimmer import SwimmerModel
 from ocp.collocation import Grid
-from ocp.explicit import ExplicitOptions, track
+from ocp.explicit import START_TOLERANCE_ELL, ExplicitOptions, track
 from ocp.paths import Path, path_from_dict
 from ocp.problem import Problem
 from ocp.solution import Solution
 from ocp.solver import INIT_KINDS, IpoptOptions
 
 SCENARIO_LEVEL_KEYS: frozenset[str] = frozenset({"params", "path", "T_s", "theta0_rad", "Z0"})
-"""Problem fields a scenario sets once for all its runs (swimmer, path, horizon, start; the
-start state Z0 is the rest shape on the path's start, heading theta0_rad)."""
+"""Problem fields a scenario sets once for all its runs (swimmer, path, horizon, start)."""
 PROBLEM_KEYS: frozenset[str] = frozenset({f.name for f in fields(Problem) if f.init} - SCENARIO_LEVEL_KEYS)
 """Problem fields an [ocp] table (or the command line) may set."""
 GRID_KEYS: frozenset[str] = frozenset({f.name for f in fields(Grid)})
-RUN_KEYS: frozenset[str] = frozenset({"init", "max_iter"})
+RUN_KEYS: frozenset[str] = frozenset({"init", "max_iter", "max_wall_time_s"})
 TOP_KEYS: frozenset[str] = frozenset(
-    {"description", "T_s", "theta0_rad", "swimmer", "path", "explicit", "ocp", "compare", "regression"}
+    {"description", "T_s", "theta0_rad", "Z0", "swimmer", "path", "explicit", "ocp", "compare", "regression"}
 )
 
 
@@ -76,6 +78,7 @@ class OcpSettings:
     grid: Grid = Grid()
     init: str = "explicit"
     max_iter: int = IpoptOptions().max_iter
+    max_wall_time_s: float = IpoptOptions().max_wall_time_s
 
     def with_overrides(self, **kw: Any) -> "OcpSettings":
         """A copy with command-line style overrides (None means: keep)."""
@@ -99,7 +102,10 @@ class OcpSettings:
             raise ScenarioError(f"init must be one of {INIT_KINDS}, got {out.init!r}")
         if isinstance(out.max_iter, bool) or not isinstance(out.max_iter, int) or out.max_iter < 1:
             raise ScenarioError(f"max_iter must be a positive integer, got {out.max_iter!r}")
-        return replace(out, problem=problem)
+        wall = out.max_wall_time_s
+        if isinstance(wall, bool) or not isinstance(wall, (int, float)) or not (math.isfinite(wall) and wall > 0):
+            raise ScenarioError(f"max_wall_time_s must be a positive number of seconds, got {wall!r}")
+        return replace(out, problem=problem, max_wall_time_s=float(wall))
 
 
 @dataclass(frozen=True)
@@ -117,6 +123,7 @@ class Scenario:
     compare_eps_um: tuple[float, ...] = ()
     regression: OcpSettings | None = None
     source: str = ""
+    Z0: tuple[float, ...] | None = None
 
     def problem(self, settings: OcpSettings | None = None, model: SwimmerModel | None = None) -> Problem:
         """The :class:`Problem` of these (or the given) optimal-control settings
@@ -127,17 +134,17 @@ class Scenario:
             kw["target_um"] = tuple(kw["target_um"])
         path = None if kw.get("mode") == "point" else self.path
         swimmer: SwimmerParams | SwimmerModel = self.params if model is None else model
-        return Problem(params=swimmer, path=path, T_s=self.T_s, theta0_rad=self.theta0_rad, **kw)
+        return Problem(params=swimmer, path=path, T_s=self.T_s, theta0_rad=self.theta0_rad, Z0=self.Z0, **kw)
 
     def explicit_solution(self, model: SwimmerModel | None = None) -> Solution:
         """The paper's explicit method on this scenario (``model``: an already built one)."""
         swimmer = self.params if model is None else model
-        return track(swimmer, self.path, self.T_s, theta0_rad=self.theta0_rad, options=self.explicit)
+        return track(swimmer, self.path, self.T_s, theta0_rad=self.theta0_rad, options=self.explicit, Z0=self.Z0)
 
     def ipopt(self, settings: OcpSettings | None = None) -> IpoptOptions:
         """Ipopt options of these (or the given) settings."""
         s = self.ocp if settings is None else settings
-        return replace(IpoptOptions(), max_iter=s.max_iter)
+        return replace(IpoptOptions(), max_iter=s.max_iter, max_wall_time_s=s.max_wall_time_s)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description (for summary.json)."""
@@ -147,6 +154,7 @@ class Scenario:
             "T_s": self.T_s,
             "T_tau": self.T_s / self.params.scales.time_s,
             "theta0_rad": self.theta0_rad,
+            "Z0": None if self.Z0 is None else list(self.Z0),
             "path": self.path.to_dict(),
             "explicit": {f.name: getattr(self.explicit, f.name) for f in fields(ExplicitOptions)},
             "ocp": {
@@ -154,6 +162,7 @@ class Scenario:
                 **{f.name: getattr(self.ocp.grid, f.name) for f in fields(Grid)},
                 "init": self.ocp.init,
                 "max_iter": self.ocp.max_iter,
+                "max_wall_time_s": self.ocp.max_wall_time_s,
             },
         }
 
@@ -221,6 +230,20 @@ def scenario_from_dict(name: str, data: dict[str, Any], src: str = "<dict>") -> 
     T_s = _number(src, "T_s", data["T_s"])
     if T_s <= 0:
         raise ScenarioError(f"{src}: T_s must be positive, got {T_s!r}")
+    Z0 = None
+    if "Z0" in data:
+        raw = data["Z0"]
+        if not isinstance(raw, list) or len(raw) != params.n_states:
+            raise ScenarioError(
+                f"{src}: Z0 must be a list of {params.n_states} numbers (x um, y um, theta rad, alpha rad ...), got {raw!r}"
+            )
+        Z0 = tuple(_number(src, f"Z0[{i}]", v) for i, v in enumerate(raw))
+        gap = math.hypot(Z0[0] - path.start()[0], Z0[1] - path.start()[1])
+        if gap > START_TOLERANCE_ELL * params.length_um:
+            raise ScenarioError(
+                f"{src}: Z0 = {list(Z0)} starts {gap:.3g} um from the path's start {path.start().tolist()} um; the "
+                "explicit method starts on the path: move the path (its start_um) instead"
+            )
     sc = Scenario(
         name=name,
         description=str(data.get("description", "")),
@@ -233,6 +256,7 @@ def scenario_from_dict(name: str, data: dict[str, Any], src: str = "<dict>") -> 
         compare_eps_um=tuple(_number(src, f"[compare] eps_um[{i}]", e) for i, e in enumerate(eps)),
         regression=regression,
         source=src,
+        Z0=Z0,
     )
     try:
         sc.problem()  # validates the optimal-control statement now, not at solve time

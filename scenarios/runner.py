@@ -1,11 +1,14 @@
 """Solve scenarios, compare methods, save results (atomically, whole folders).
 
-``solve_scenario`` runs the explicit method, then the optimal control warm-started as asked,
-and writes ``OUT/NAME/``: ``summary.json``, ``explicit.csv``/``.json``, ``ocp.csv``/``.json``,
-the figures and an animated GIF. The folder is assembled next to its destination and swapped
-in at the end (``ocp.files.StagedFolder``), so a re-run replaces a scenario's results whole
-and an interrupted one leaves the previous results untouched (or, on Ctrl-C, the partial
-results marked "interrupted").
+``solve_scenario`` runs the explicit method, then the optimal control warm-started as asked
+(falling back to the other starts if that fails), judges both by re-simulation
+(:mod:`ocp.verdict`), and writes ``OUT/NAME/``: ``summary.json``, ``explicit.csv``/``.json``,
+``ocp.csv``/``.json`` with the re-simulated plan ``ocp_resim.csv``/``.json`` beside it, the
+figures and an animated GIF. A failed solve's last iterate is written as
+``ocp_failed.*`` (``ocp_interrupted.*`` after a stop request), never as a plan. The folder
+is assembled next to its destination and swapped in at the end, so a re-run replaces a
+scenario's results whole and an interrupted one leaves the previous results untouched (or,
+on Ctrl-C or SIGTERM, the partial results marked "interrupted").
 """
 
 from __future__ import annotations
@@ -27,13 +30,14 @@ from ocp.files import StagedFolder, atomic_write, atomic_write_text, to_json
 from ocp.interrupts import stop_signals_deferred
 from ocp.solution import Solution
 from ocp.solver import INTERRUPTED_STATUS, solve
+from ocp.verdict import judge, with_verdict
 from scenarios.progress import progress as progress_bar
 from scenarios.registry import OcpSettings, Scenario
 
 FIGURE_DPI: int = 110
 """Resolution of the PNG figures."""
-RUN_STATUSES: tuple[str, ...] = ("completed", "ocp_failed", "interrupted")
-"""summary.json "status" of a scenario run: the optimal control solved, failed, or a stop."""
+RUN_STATUSES: tuple[str, ...] = ("verified", "unverified", "ocp_failed", "interrupted")
+"""summary.json "status" of a scenario run: the optimal control's verdict, its failure, or a stop."""
 
 
 def ipopt_version() -> str:
@@ -52,13 +56,23 @@ def versions() -> dict[str, str]:
     return {"casadi": ca.__version__, "ipopt": ipopt_version()}
 
 
+def ocp_stem(sol: Solution) -> str:
+    """File stem of an optimal-control Solution: "ocp" for a plan, "ocp_failed" or
+    "ocp_interrupted" for the last iterate of a solve that did not succeed."""
+    if sol.success:
+        return "ocp"
+    return "ocp_interrupted" if sol.status == INTERRUPTED_STATUS else "ocp_failed"
+
+
 def run_status(sol: Solution | None) -> str:
     """The run's status (RUN_STATUSES) from its optimal-control Solution."""
     if sol is None:
         return "ocp_failed"
     if sol.status == INTERRUPTED_STATUS:
         return "interrupted"
-    return "completed" if sol.success else "ocp_failed"
+    if not sol.success:
+        return "ocp_failed"
+    return "verified" if sol.verified else "unverified"
 
 
 @dataclass
@@ -85,7 +99,8 @@ def _save_figure(out: FsPath, name: str, write: Callable[[str], Any]) -> None:
 
 
 def _title(sc: Scenario, label: str, sol: Solution) -> str:
-    return f"{sc.name} — {label}: {sol.status}"
+    note = plots.verdict_note(sol)
+    return f"{sc.name} — {label}: {sol.status}" + (f"\n{note}" if note else "")
 
 
 def _figures(out: FsPath, sc: Scenario, sols: dict[str, Solution], gif: bool) -> list[str]:
@@ -111,10 +126,18 @@ def _figures(out: FsPath, sc: Scenario, sols: dict[str, Solution], gif: bool) ->
     return written
 
 
+def _log_verdict(log: Any, name: str, label: str, sol: Solution) -> None:
+    log(f"[{name}] {label} verdict: {sol.verdict}")
+    warning = sol.stats.get("open_loop_warning")
+    if warning:
+        log(f"[{name}] {label} warning: {warning}")
+
+
 def _save_method(stage_dir: FsPath, label: str, sol: Solution) -> str:
-    """Save a method's Solution under its label; returns the file stem."""
-    sol.save(stage_dir / label)
-    return label
+    """Save a method's Solution under its stem; returns the stem."""
+    stem = ocp_stem(sol) if label == "ocp" else label
+    sol.save(stage_dir / stem)
+    return stem
 
 
 def solve_scenario(
@@ -125,11 +148,12 @@ def solve_scenario(
     gif: bool = True,
     log: Any = print,
 ) -> RunResult:
-    """Explicit method, then the optimal control, then files in ``out_root/NAME``.
+    """Explicit method, then the optimal control, each judged, then files in ``out_root/NAME``.
 
-    The swimmer's model is built once and handed to the explicit method and the Problem.
-    summary.json's "status" is "completed", "ocp_failed" or "interrupted"; each method's
-    entry is its ``Solution.summary()``.
+    The swimmer's model is built once and handed to the explicit method, the Problem and
+    the verdicts. summary.json's "status" is the optimal control's verdict ("verified",
+    "unverified"), "ocp_failed" or "interrupted"; each method's entry is its
+    ``Solution.summary()`` (status, verdict, re-simulated error, open-loop growth, …).
 
     Ctrl-C or SIGTERM (KeyboardInterrupt, or an optimal control returned as "interrupted")
     stops the run: what exists is saved, summary.json says ``"status": "interrupted"`` (and
@@ -154,6 +178,7 @@ def solve_scenario(
     try:
         log(f"[{sc.name}] explicit method (exact tracking) over T = {sc.T_s:.4g} s ...")
         ex = sc.explicit_solution(model)
+        ex = with_verdict(ex, judge(ex, model=model))
         sols["explicit"] = result.explicit = ex
         summary["methods"]["explicit"] = ex.summary()
         summary["files"]["explicit"] = _save_method(stage.dir, "explicit", ex)
@@ -161,14 +186,14 @@ def solve_scenario(
             f"[{sc.name}] explicit: {ex.status} at t = {ex.t[-1]:.4g} s, energy {ex.energy_mT2_s:.4g} mT^2 s, "
             f"max |H| {ex.max_field_mT:.4g} mT"
         )
+        _log_verdict(log, sc.name, "explicit", ex)
         g = settings.grid
         log(
             f"[{sc.name}] optimal control: mode {problem.mode}, N = {g.N}, {g.scheme} degree {g.degree}, "
             f"{g.elements} elements/interval, init {settings.init} ..."
         )
         step = "optimal control"
-        init: Any = ex if settings.init == "explicit" else settings.init
-        oc = solve(problem, g, init=init, ipopt=sc.ipopt(settings), progress=progress)
+        oc = solve(problem, g, init=settings.init, ipopt=sc.ipopt(settings), progress=progress, fallback=True, explicit=ex)
         sols["ocp"] = result.ocp = oc
         summary["methods"]["ocp"] = oc.summary()
         summary["files"]["ocp"] = _save_method(stage.dir, "ocp", oc)
@@ -177,11 +202,15 @@ def solve_scenario(
             summary["status"] = "interrupted"
             summary["interrupted_during"] = step
         else:
+            won = oc.stats.get("init")
+            asked = oc.stats.get("init_requested")
+            start = f" (start {asked} failed, {won} won)" if asked and asked != won and oc.success else ""
             log(
-                f"[{sc.name}] ocp: {oc.status} in {oc.stats.get('iterations')} iterations, "
+                f"[{sc.name}] ocp: {oc.status} in {oc.stats.get('iterations')} iterations{start}, "
                 f"{oc.stats.get('wall_time_s', float('nan')):.3g} s; objective {oc.stats.get('objective', float('nan')):.6g}, "
-                f"energy {oc.energy_mT2_s:.4g} mT^2 s, re-simulated error {oc.stats.get('resim_error_um', float('nan')):.3g} um"
+                f"energy {oc.energy_mT2_s:.4g} mT^2 s"
             )
+            _log_verdict(log, sc.name, "ocp", oc)
         step = "figures"
         if not result.interrupted:
             result.files += _figures(stage.dir, sc, sols, gif)
@@ -216,7 +245,8 @@ def solve_scenario(
 def compare_scenario(sc: Scenario, out_root: FsPath, progress: bool = True, log: Any = print) -> dict[str, Any]:
     """Exact tracking against the optimal control in its modes, and the Pareto sweep of
     energy against ε (tube mode, ε increasing, each tube warm-started from the optimum of
-    the previous one, which is feasible for it); writes ``OUT/NAME/compare/``.
+    the previous one, which is feasible for it; a start that fails falls back to the others,
+    and the row says which start won); writes ``OUT/NAME/compare/``.
 
     Every run's problem is validated before any work. Ctrl-C or SIGTERM stops the sweep: the
     rows computed so far are saved with ``"status": "interrupted"`` (no figures) and the
@@ -237,16 +267,18 @@ def compare_scenario(sc: Scenario, out_root: FsPath, progress: bool = True, log:
     interrupted = False
     try:
         ex = sc.explicit_solution(model)
+        ex = with_verdict(ex, judge(ex, model=model))
         rows["explicit"] = ex.summary()
         previous_tube: Solution | None = None
         for label, settings in progress_bar(runs, len(runs), f"[{sc.name}] compare", enabled=progress):
-            init: Any = ex if settings.init == "explicit" else settings.init
+            init: Any = settings.init
             if label.startswith("tube") and previous_tube is not None:
                 # continuation in ε: the optimum of the next smaller tube is feasible here
                 init = previous_tube
-            sol = solve(problems[label], settings.grid, init=init, ipopt=sc.ipopt(settings))
+            sol = solve(problems[label], settings.grid, init=init, ipopt=sc.ipopt(settings), fallback=True, explicit=ex)
             sols[label] = sol
             rows[label] = sol.summary()
+            rows[label]["attempts"] = sol.stats.get("attempts")
             if label.startswith("tube") and sol.success:
                 previous_tube = sol
             if sol.status == INTERRUPTED_STATUS:
@@ -279,11 +311,17 @@ def compare_scenario(sc: Scenario, out_root: FsPath, progress: bool = True, log:
     table["interrupted"] = interrupted
     for label, row in rows.items():
         log(
-            f"  {label:18s} {row['status']:28s} energy {_fmt(row['energy_mT2_s'])} mT^2 s  max|H| "
+            f"  {label:18s} {row['status']:28s} {_verdict_word(row):10s} energy {_fmt(row['energy_mT2_s'])} mT^2 s  max|H| "
             f"{_fmt(row['max_field_mT'])} mT  err {_fmt(row['max_tracking_error_um'])} um  resim {_fmt(row['resim_error_um'])} um  "
-            f"min D {_fmt(row['min_D'])}"
+            f"min D {_fmt(row['min_D'])}  start {row.get('init') or '-'}"
         )
     return table
+
+
+def _verdict_word(row: dict[str, Any]) -> str:
+    if row.get("verified"):
+        return "verified"
+    return (row.get("verdict") or "").split(":")[0] or "-"
 
 
 def _fmt(v: Any) -> str:
@@ -294,19 +332,25 @@ def _compare_figures(out: FsPath, sc: Scenario, ex: Solution, sols: dict[str, So
     fig, ax = plt.subplots(figsize=(6, 4.2))
     labels = ["explicit", *sols]
     energies = [ex.energy_mT2_s, *(s.energy_mT2_s for s in sols.values())]
-    colours = ["0.5"] + ["tab:green" if s.success else "tab:red" for s in sols.values()]
+    colours = ["0.5"] + [
+        "tab:green" if s.verified else ("tab:orange" if s.success else "tab:red") for s in sols.values()
+    ]
     ax.barh(labels, energies, color=colours)
     ax.set_xlabel("field energy ∫|H|² dt (mT² s)")
-    ax.set_title(f"{sc.name}: exact tracking vs optimal control (red: not solved)", fontsize=10)
+    ax.set_title(f"{sc.name}: exact tracking vs optimal control\n(green: verified, orange: unverified, red: not solved)",
+                 fontsize=10)
     fig.tight_layout()
     _save_figure(out, "comparison.png", lambda f: fig.savefig(f, dpi=FIGURE_DPI))
     plt.close(fig)
     if eps_list:
         tube = [(e, sols[f"tube eps={e:g}"]) for e in eps_list]
         fig, ax = plt.subplots(figsize=(6, 4.2))
-        ok = [(e, s.energy_mT2_s) for e, s in tube if s.success]
+        ok = [(e, s.energy_mT2_s) for e, s in tube if s.verified]
         if ok:
-            ax.plot(*zip(*ok), "o-", label="tube optimum")
+            ax.plot(*zip(*ok), "o-", label="tube optimum (verified)")
+        bad = [(e, s.energy_mT2_s) for e, s in tube if s.success and not s.verified]
+        if bad:
+            ax.plot(*zip(*bad), "x", color="tab:orange", label="tube optimum, unverified")
         if "exact" in sols and sols["exact"].success:
             ax.axhline(sols["exact"].energy_mT2_s, color="tab:orange", ls="--", label="exact (collocation)")
         if ex.status == "completed":

@@ -17,9 +17,10 @@ from ocp.paths import Circle, Line
 from ocp.problem import Problem
 from ocp.solution import Solution
 from ocp.solver import IpoptOptions, solve
+from ocp.verdict import DEFAULT_TOL_ELL
 
-RESIM_TOL_ELL = 1e-3
-"""Largest acceptable re-simulated position error (ℓ) on the default grid (collocation.Grid)."""
+RESIM_TOL_ELL = DEFAULT_TOL_ELL
+"""Largest acceptable re-simulated position error (ℓ): the verdict's default tolerance."""
 
 
 # ---- validation ----------------------------------------------------------------------
@@ -39,6 +40,8 @@ RESIM_TOL_ELL = 1e-3
         ({"mode": "exact", "Z0": (1.0, 0.0, 0.0, 0.0, math.pi / 4)}, "off the path"),
         ({"alpha_margin_rad": 4.0}, "alpha_margin_rad"),
         ({"mode": "penalty", "weight": 0.0}, "weight"),
+        ({"resim_tol_um": 0.0}, "resim_tol_um"),
+        ({"resim_tol_um": float("nan")}, "resim_tol_um"),
     ],
 )
 def test_problem_rejects_bad_values(paper_params: SwimmerParams, line_path, kwargs: dict, field: str) -> None:

@@ -2,7 +2,7 @@
 
 The committed values were written by `make regression-update`; this test recomputes them.
 Each value is also backed by an independent truth that does not come from the stored file:
-the re-simulated trajectory stays within its tolerance; a tube solution never needs more
+the plan is verified (its re-simulated trajectory stays within the verdict's tolerance); a tube solution never needs more
 energy than exact tracking, when exact tracking is feasible (the explicit method completes);
 D ≥ δ holds along the solution; a point-to-point solution ends on its target.
 """
@@ -23,9 +23,6 @@ ITERATION_BAND = 0.1
 """Iteration counts may differ by this fraction (at least 3): Ipopt is deterministic on one
 build, but MUMPS's pivoting on another CPU can move a line search by an iteration or two; the
 objective at OBJECTIVE_RTOL is the real check."""
-RESIM_TOL_ELL = 1e-2
-"""Re-simulated error allowed on the (coarser) regression grids, in ℓ; the default grids are
-held to 1e-3 ℓ in tests/test_ocp.py."""
 CONSTRAINT_TOL = 10 * IpoptOptions().constr_viol_tol
 """Slack on constraints checked after the solve (nondimensional): Ipopt's constr_viol_tol, with
 a factor 10 for the round trip of the saved states through physical units."""
@@ -47,8 +44,10 @@ def test_objective_matches_committed_value(name: str) -> None:
         band = max(3, math.ceil(ITERATION_BAND * was["iterations"]))
         assert abs(rec["iterations"] - was["iterations"]) <= band
         sol = sols[mode]
-        # independent truths
-        assert sol.stats["resim_error_ell"] <= RESIM_TOL_ELL
+        # independent truths: the fields, re-simulated with CVODES, keep the swimmer within
+        # the verdict's default tolerance (1e-3 ℓ) of the plan (and of the tube or target)
+        assert sol.verified, sol.verdict
+        assert sol.stats["resim_error_ell"] <= sol.stats["resim_tol_um"] / sc.params.length_um
         problem = sc.problem(sc.regression or sc.ocp)
         assert sol.min_D >= problem.delta - CONSTRAINT_TOL
         if mode == "tube":

@@ -43,6 +43,7 @@ from models.params import AlignedRestWarning, SwimmerParams
 from models.swimmer import build_model
 from ocp import files
 from ocp.collocation import Grid
+from ocp.explicit import track
 from ocp.paths import Circle, Line, Path, Spline, Wavy
 from ocp.problem import Problem
 from ocp.solution import Solution
@@ -133,9 +134,15 @@ def test_max_iter_reported_saved_and_exit_one(
     assert summary["status"] == "ocp_failed"
     ocp = summary["methods"]["ocp"]
     assert ocp["status"] == "Maximum_Iterations_Exceeded" and ocp["success"] is False
-    assert ocp["hint"] == FAILURE_HINTS["Maximum_Iterations_Exceeded"] and ocp["iterations"] == 1
-    last = Solution.load(folder / "ocp")  # the last iterate is saved, with its status
-    assert last.status == "Maximum_Iterations_Exceeded" and not last.success
+    assert ocp["hint"].startswith(FAILURE_HINTS["Maximum_Iterations_Exceeded"]) and ocp["iterations"] == 1
+    assert ocp["verdict"] == "solver failed: Maximum_Iterations_Exceeded" and ocp["verified"] is False
+    # every start was tried (each stops after one iteration), the requested one is reported
+    assert [a["init"] for a in ocp["attempts"]] == ["explicit", "rest", "cascade"]
+    assert all(a["status"] == "Maximum_Iterations_Exceeded" for a in ocp["attempts"])
+    # the last iterate is saved under a name that says what it is, never as a plan
+    assert not (folder / "ocp.csv").exists() and not (folder / "ocp_resim.csv").exists()
+    last = Solution.load(folder / "ocp_failed")
+    assert last.status == "Maximum_Iterations_Exceeded" and not last.success and not last.verified
     assert last.t.size == 6 * 2 + 1  # N = 6 intervals, 2 elements each
     assert not _hidden_entries(tmp_path / "out")
 
@@ -146,9 +153,13 @@ def test_infeasible_reported() -> None:
     # bound 7e4 times smaller cannot be met; Ipopt must say infeasible (or fail), not succeed.
     sol = solve(Problem(_paper(), LINE, LINE_T_S, mode="exact", hmax_mT=TINY_HMAX_MT), Grid(N=3))
     assert sol.status == "Infeasible_Problem_Detected"
-    assert not sol.success
-    assert sol.stats["hint"] == FAILURE_HINTS["Infeasible_Problem_Detected"]
-    assert "eps" in sol.stats["hint"] and "T" in sol.stats["hint"]
+    assert not sol.success and not sol.verified and sol.verdict == "solver failed: Infeasible_Problem_Detected"
+    assert sol.stats["hint"].startswith(FAILURE_HINTS["Infeasible_Problem_Detected"])
+    # the hint gives the field exact tracking needs on this path (the explicit method,
+    # computed here independently), a number to set --hmax from
+    ex = track(_paper(), LINE, LINE_T_S)
+    assert ex.status == "completed"
+    assert f"max|H| = {ex.max_field_mT:.4g} mT" in sol.stats["hint"] and f"--hmax {math.ceil(ex.max_field_mT)}" in sol.stats["hint"]
 
 
 def test_invalid_number_reported_and_not_resimulated() -> None:
@@ -165,9 +176,11 @@ def test_invalid_number_reported_and_not_resimulated() -> None:
 
 
 # ---- 2. Interruption ---------------------------------------------------------------------
-def test_sigint_subprocess_solve_saves_interrupted_and_exits_130(tmp_path: FsPath) -> None:
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_stop_signal_subprocess_solve_saves_interrupted_and_exits_130(tmp_path: FsPath, signum: int) -> None:
     # N = 80 from rest: Ipopt needs ~15 iterations (~1.5 s) after the first progress line,
-    # so the signal sent on that line arrives while Ipopt runs.
+    # so the signal sent on that line arrives while Ipopt runs. SIGTERM (what `timeout`
+    # sends) behaves as Ctrl-C does.
     out = tmp_path / "out"
     proc = subprocess.Popen(
         [sys.executable, "-m", "scenarios", "solve", "line", "--N", "80", "--init", "rest", "--out", str(out), "--no-gif"],
@@ -177,7 +190,7 @@ def test_sigint_subprocess_solve_saves_interrupted_and_exits_130(tmp_path: FsPat
         assert proc.stdout is not None
         for line in proc.stdout:
             if line.startswith("iter"):
-                proc.send_signal(signal.SIGINT)
+                proc.send_signal(signum)
                 break
         _, err = proc.communicate(timeout=120)
     finally:
@@ -191,7 +204,7 @@ def test_sigint_subprocess_solve_saves_interrupted_and_exits_130(tmp_path: FsPat
     assert ocp["status"] == INTERRUPTED_STATUS and ocp["return_status"] == "User_Requested_Stop"
     assert ocp["success"] is False
     assert summary["methods"]["explicit"]["status"] == "completed"
-    last = Solution.load(out / "line" / "ocp")
+    last = Solution.load(out / "line" / "ocp_interrupted")
     assert last.status == INTERRUPTED_STATUS and last.t.size == 80 * 2 + 1
     assert not _hidden_entries(out)
 
@@ -276,7 +289,8 @@ def test_ctrl_c_while_writing_a_figure_leaves_no_partial_file(
 
     for png in ("snapshots.png", "timeseries_explicit.png", "timeseries_ocp.png"):
         assert mpimg.imread(folder / png).ndim == 3
-    assert Solution.load(folder / "ocp").status in ACCEPTED_STATUSES
+    plan = Solution.load(folder / "ocp")
+    assert plan.status in ACCEPTED_STATUSES and plan.verified and plan.resim is not None
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])

@@ -1,8 +1,8 @@
 """The scenario runner end to end on a small grid: files, formats, summary keys.
 
 The contract checked here is the documented one (README, "Results"): summary.json's
-"params" keys in the Table's units, the per-method entries, the CSV columns and their
-units, and whole-folder replacement on a re-run.
+"params" keys in the Table's units, the per-method entries with their verdicts, the CSV
+columns and their units, the saved re-simulation, and whole-folder replacement on a re-run.
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ from ocp.solver import ACCEPTED_STATUSES
 from scenarios.runner import solve_scenario
 
 PARAM_KEYS = {"length_um", "eta_N_s_per_m2", "xi_N_s_per_m2", "magnetization_A_um2", "stiffness_N_um", "rest_angles_rad"}
-METHOD_KEYS = {"status", "success", "energy_mT2_s", "max_field_mT", "max_tracking_error_um", "min_D", "iterations",
-               "objective", "wall_time_s", "resim_error_um"}
+METHOD_KEYS = {"status", "success", "verified", "verdict", "energy_mT2_s", "max_field_mT", "max_tracking_error_um",
+               "min_D", "iterations", "objective", "wall_time_s", "resim_error_um", "open_loop_growth"}
 CSV_COLUMNS = "t,x,y,theta,alpha1,alpha2,H_par,H_perp,Hx,Hy"
 
 
@@ -35,8 +35,8 @@ def line_run(tmp_path_factory: pytest.TempPathFactory):
 def test_files_and_summary(line_run) -> None:
     sc, out, res = line_run
     folder = out / sc.name
-    for name in ("summary.json", "explicit.csv", "explicit.json", "ocp.csv", "ocp.json", "snapshots.png",
-                 "timeseries_explicit.png", "timeseries_ocp.png"):
+    for name in ("summary.json", "explicit.csv", "explicit.json", "ocp.csv", "ocp.json", "ocp_resim.csv",
+                 "ocp_resim.json", "explicit_resim.csv", "snapshots.png", "timeseries_explicit.png", "timeseries_ocp.png"):
         assert (folder / name).is_file(), name
     s = json.loads((folder / "summary.json").read_text())
     assert set(s["params"]) == PARAM_KEYS
@@ -45,7 +45,10 @@ def test_files_and_summary(line_run) -> None:
     assert set(s["versions"]) >= {"casadi", "ipopt"}
     for method in ("explicit", "ocp"):
         assert METHOD_KEYS <= set(s["methods"][method])
-    assert s["methods"]["ocp"]["status"] in ACCEPTED_STATUSES and s["status"] == "completed"
+    assert s["methods"]["ocp"]["status"] in ACCEPTED_STATUSES
+    # the verdict: the run's status follows the plan's re-simulation
+    assert s["status"] == "verified" and s["methods"]["ocp"]["verdict"] == "verified"
+    assert s["methods"]["ocp"]["resim_error_um"] <= s["methods"]["ocp"]["resim_tol_um"]
     assert s["methods"]["explicit"]["status"] == "completed"
     # the optimal tube solution never needs more energy than exact tracking (independent truth:
     # exact tracking lies in the tube; up to the piecewise-constant discretisation of the
@@ -80,3 +83,22 @@ def test_rerun_replaces_folder_whole(line_run, tmp_path: FsPath) -> None:
     solve_scenario(sc, out, sc.ocp.with_overrides(N=10), progress=False, gif=False, log=lambda *a: None)
     assert not stale.exists()
     assert (out / sc.name / "summary.json").is_file()
+
+
+def test_saved_resimulation_agrees_with_the_summary(line_run) -> None:
+    sc, out, res = line_run
+    folder = out / sc.name
+    assert (folder / "ocp_resim.csv").read_text().splitlines()[0] == CSV_COLUMNS
+    plan = Solution.load(folder / "ocp")
+    rs = Solution.load(folder / "ocp_resim")
+    assert plan.resim is not None and plan.verified and plan.verdict == "verified"
+    np.testing.assert_array_equal(plan.resim.Z, rs.Z)
+    # Recomputed from the files alone: the plan (its collocation polynomial) at the
+    # re-simulation's times against the re-simulated states. The CSV holds 12 significant
+    # digits, so the two agree to ~1e-12 of the positions (μm).
+    dev = np.max(np.linalg.norm(rs.Z[:, :2] - plan.sample(rs.t)[:, :2], axis=1))
+    s = json.loads((folder / "summary.json").read_text())
+    assert dev == pytest.approx(s["methods"]["ocp"]["resim_error_um"], rel=1e-6, abs=1e-10)
+    # the re-simulation starts where the plan starts and runs over the same horizon
+    np.testing.assert_allclose(rs.Z[0], plan.Z[0], rtol=0, atol=1e-12)
+    assert rs.t[-1] == pytest.approx(plan.t[-1], rel=1e-12)

@@ -11,6 +11,7 @@ import subprocess
 import sys
 from pathlib import Path as FsPath
 
+import numpy as np
 import pytest
 
 from scenarios.__main__ import EXIT_BAD_INPUT, main
@@ -33,7 +34,17 @@ def test_good_file_loads(scenario_file) -> None:
     assert sc.name == "case"
     assert sc.problem().mode == "tube"
     assert sc.ocp.grid.N == 6
-    assert sc.compare_eps_um == (0.5, 1.0)
+    assert sc.Z0 is None and sc.compare_eps_um == (0.5, 1.0)
+
+
+def test_start_state_from_the_file(scenario_file, short_circle_toml: str) -> None:
+    # Z0 given in the file: the Problem and the explicit method start from it
+    z0 = [0.0, 0.0, 0.3, 0.1, 0.6]
+    sc = load_file(scenario_file(short_circle_toml.replace("theta0_rad = 0.0", f"Z0 = {z0}")))
+    assert sc.Z0 == tuple(z0)
+    np.testing.assert_array_equal(sc.problem().initial_state, z0)
+    ex = sc.explicit_solution()
+    np.testing.assert_allclose(ex.Z[0], z0, atol=1e-12)
 
 
 @pytest.mark.parametrize(
@@ -51,10 +62,15 @@ def test_good_file_loads(scenario_file) -> None:
         (("[ocp]", "[ocp]\nhmax_mT = 0.0"), "hmax_mT"),
         (("[ocp]", "[ocp]\ndegree = 99"), "degree"),
         (("[ocp]", "[ocp]\nscheme = \"gauss\""), "scheme"),
+        (("[ocp]", "[ocp]\nresim_tol_um = -1.0"), "resim_tol_um"),
+        (("[ocp]", "[ocp]\nmax_wall_time_s = 0"), "max_wall_time_s"),
         (("N = 6", "N = 6\nmax_iter = 0"), "max_iter"),
         (("N = 6", 'N = 6\nmax_iter = "many"'), "max_iter"),
         (("eps_um = [0.5, 1.0]", "eps_um = [0.5, -1.0]"), "eps_um[1]"),
         (("theta0_rad = 0.0", "theta0_rad = 0.0\nbogus = 1"), "bogus"),
+        (("theta0_rad = 0.0", "Z0 = [0.0, 0.0, 0.0]"), "Z0"),
+        (("theta0_rad = 0.0", "Z0 = [1.0, 0.0, 0.0, 0.0, 0.7]"), "path's start"),
+        (("theta0_rad = 0.0", 'Z0 = [0.0, 0.0, 0.0, 0.0, "x"]'), "Z0[4]"),
         (("[path]", "[swimmer]\nlength_um = 0.0\n\n[path]"), "length_um"),
         (("[path]", "[swimmer]\nrest_angles_rad = [0.0, 4.0]\n\n[path]"), "rest_angles_rad"),
     ],
@@ -98,12 +114,17 @@ def test_cli_bad_input_one_line_exit_two(
         (["solve", "circel", "--out", str(tmp_path)], "circle"),
         (["solve", str(bad_eps), "--out", str(tmp_path)], "eps_um"),
         (["solve", "line", "--out", str(a_file)], "not_a_folder"),
+        (["solve", "line", "--out", "/proc/no_results_here"], "/proc"),
         (["solve", str(folder_toml), "--out", str(tmp_path)], "dir.toml"),
         (["solve", "line", "--degree", "10", "--out", str(tmp_path)], "degree"),
         (["solve", "line", "--N", "2.5", "--out", str(tmp_path)], "--N"),
         (["solve", "line", "--max-iter", "0", "--out", str(tmp_path)], "--max-iter"),
         (["solve", "line", "--delta", "nan", "--out", str(tmp_path)], "delta"),
+        (["solve", "line", "--resim-tol", "-1", "--out", str(tmp_path)], "resim_tol_um"),
+        (["solve", "line", "--max-wall-time", "0", "--out", str(tmp_path)], "max_wall_time_s"),
         (["compare", "circel", "--out", str(tmp_path)], "circle"),
+        (["readme", "--out", str(tmp_path / "missing")], "missing"),
+        (["readme", "--out", str(tmp_path)], "no scenario results"),
     ]
     for argv, needle in cases:
         try:
