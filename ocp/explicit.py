@@ -100,7 +100,10 @@ class ExplicitOptions:
             tracking error below 1e-9 ℓ and the energy within 1e-7 relative on every
             registry scenario (against CVODES at rtol 1e-12).
         atol: absolute tolerance (nondimensional states: ℓ, rad; energy in H₀²τ).
-        n_out: number of output samples, evenly spaced on [0, t_stop].
+        n_out: number of output samples, evenly spaced on [0, t_stop]. The default is the
+            field's sampling: replayed piecewise linearly (as the verdict re-simulates it),
+            2001 samples re-simulate within 0.4e-3 ℓ of the closed loop on every registry
+            scenario that completes, 401 samples were 2e-3 to 7.6e-3 ℓ off on circle and complex.
         max_step_tau: largest step of the integrator (τ); inf for no limit.
         method: CVODES's multistep method, "BDF" (stiff, default) or "adams".
     """
@@ -110,7 +113,7 @@ class ExplicitOptions:
     alpha_limit_rad: float = math.pi
     rtol: float = 1e-10
     atol: float = 1e-12
-    n_out: int = 401
+    n_out: int = 2001
     max_step_tau: float = math.inf
     method: str = "BDF"
 
