@@ -27,19 +27,17 @@ instead took 14 s to build at N = 100 and 65 ms per Hessian.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
-import os
-import shutil
-import subprocess
-import tempfile
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from ocp import jit as jitcache
 from ocp.problem import Problem
 from ocp.solution import Solution, D_along
 
@@ -79,9 +77,15 @@ class Grid:
         N: number of control intervals (fields constant on each), ≥ 1.
         degree: collocation polynomial degree d, 1 … 9.
         scheme: "radau" (stiffly accurate, L-stable) or "legendre".
-        elements: collocation elements per control interval, ≥ 1.
-        grading: ratio of consecutive element lengths inside a control interval (≥ 1;
-            1 is uniform; > 1 puts the shortest element right after the field jump).
+        elements: collocation elements per control interval, ≥ 1 (a uniform grid).
+        grading: a uniform grid's ratio of consecutive element lengths inside a control
+            interval (≥ 1; 1 is uniform; > 1 puts the shortest element right after the
+            field jump). On a non-uniform grid (``counts``) the ratio of the last to the
+            first element of each interval with two elements or more (for two elements
+            the same thing), so that more elements refine the whole interval.
+        counts: None (every interval has ``elements``), or the number of elements of
+            each control interval (N positive integers): a non-uniform grid, as mesh
+            refinement makes them (:meth:`with_counts`, :mod:`ocp.refine`).
     """
 
     N: int = 100
@@ -89,6 +93,7 @@ class Grid:
     scheme: str = "radau"
     elements: int = 2
     grading: float = 4.0
+    counts: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         for name in ("N", "degree", "elements"):
@@ -106,44 +111,114 @@ class Grid:
         if not math.isfinite(g) or g < 1.0 or g > MAX_GRADING:
             raise ValueError(f"grading must be a number in [1, {MAX_GRADING:g}], got {self.grading!r}")
         object.__setattr__(self, "grading", g)
+        if self.counts is not None:
+            try:
+                c = tuple(self.counts)
+            except TypeError:
+                raise ValueError(f"counts must be None or {self.N} positive integers, got {self.counts!r}") from None
+            bad = [v for v in c if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1]
+            if len(c) != self.N or bad:
+                raise ValueError(f"counts must be None or N={self.N} positive integers, got {self.counts!r}")
+            object.__setattr__(self, "counts", tuple(int(v) for v in c))
+
+    @property
+    def per_interval(self) -> np.ndarray:
+        """Elements of each control interval, shape (N,)."""
+        if self.counts is None:
+            return np.full(self.N, self.elements, dtype=np.int64)
+        return np.asarray(self.counts, dtype=np.int64)
 
     @property
     def n_elements(self) -> int:
-        """Total number of collocation elements N·elements."""
-        return self.N * self.elements
+        """Total number of collocation elements (N·elements on a uniform grid)."""
+        return int(self.per_interval.sum())
 
-    def element_fractions(self) -> np.ndarray:
-        """Element lengths inside one control interval, as fractions summing to 1."""
-        w = self.grading ** np.arange(self.elements)
+    def element_fractions(self, count: int | None = None) -> np.ndarray:
+        """Element lengths inside a control interval of ``count`` elements (default
+        ``elements``), as fractions summing to 1."""
+        c = self.elements if count is None else int(count)
+        if self.counts is None:
+            w = self.grading ** np.arange(c)
+        else:  # grading = last/first: the consecutive ratio is its (c − 1)-th root
+            w = (self.grading ** (1.0 / max(c - 1, 1))) ** np.arange(c)
         return w / w.sum()
 
     def mesh(self, T: float) -> np.ndarray:
-        """Element boundaries (N·elements + 1,) on [0, T] (T in any unit)."""
+        """Element boundaries (n_elements + 1,) on [0, T] (T in any unit)."""
         h = T / self.N
-        local = np.concatenate([[0.0], np.cumsum(self.element_fractions())])[:-1]
-        starts = (np.arange(self.N)[:, None] * h + local[None, :] * h).ravel()
-        return np.concatenate([starts, [T]])
+        if self.counts is None:
+            local = np.concatenate([[0.0], np.cumsum(self.element_fractions())])[:-1]
+            starts = (np.arange(self.N)[:, None] * h + local[None, :] * h).ravel()
+            return np.concatenate([starts, [T]])
+        local = {c: np.concatenate([[0.0], np.cumsum(self.element_fractions(c))])[:-1] for c in set(self.counts)}
+        starts = [k * h + local[c] * h for k, c in enumerate(self.counts)]
+        return np.concatenate(starts + [np.array([T])])
+
+    def with_counts(self, counts: Any) -> "Grid":
+        """The non-uniform grid with ``counts`` elements per control interval and, inside
+        each interval, the same stretch as this grid: last/first ratio grading^(elements−1)
+        of a uniform grid (its intervals with ``elements`` elements keep their mesh, to
+        rounding), this grid's own ratio on a non-uniform or one-element grid."""
+        if self.counts is None and self.elements >= 2:
+            ratio = self.grading ** (self.elements - 1)
+        else:
+            ratio = self.grading
+        if ratio > MAX_GRADING:
+            raise ValueError(
+                f"a non-uniform grid from elements={self.elements}, grading={self.grading:g} needs a last/first "
+                f"ratio {ratio:g} above {MAX_GRADING:g}"
+            )
+        return Grid(self.N, self.degree, self.scheme, self.elements, ratio, tuple(counts))
+
+    def uniform(self, N: int | None = None) -> "Grid":
+        """This grid's degree, scheme, elements and grading, uniform, with N (default
+        this N) control intervals."""
+        if self.counts is not None:
+            raise ValueError("a non-uniform grid has no uniform version with the same meaning of grading")
+        return Grid(self.N if N is None else N, self.degree, self.scheme, self.elements, self.grading)
 
     def halved(self) -> "Grid":
         """The same grid with N/2 control intervals (at least 1)."""
-        return Grid(max(1, self.N // 2), self.degree, self.scheme, self.elements, self.grading)
+        return self.uniform(max(1, self.N // 2))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready (``Grid.from_dict`` reads it back)."""
+        return {
+            "N": self.N,
+            "degree": self.degree,
+            "scheme": self.scheme,
+            "elements": self.elements,
+            "grading": self.grading,
+            "counts": None if self.counts is None else list(self.counts),
+            "n_elements": self.n_elements,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "Grid":
+        """The Grid of :meth:`to_dict` (extra keys such as n_elements are ignored)."""
+        keys = ("N", "degree", "scheme", "elements", "grading", "counts")
+        kw = {k: data[k] for k in keys if k in data}
+        if kw.get("counts") is not None:
+            kw["counts"] = tuple(kw["counts"])
+        return cls(**kw)
 
 
 @dataclass(frozen=True)
 class Layout:
     """Where each unknown sits in the decision vector w (the one place it is written).
 
-    w = [ Xm ; Xc ; U ], each block stored row-major:
+    In the canonical order w = [ Xm ; Xc ; U ], each block stored row-major:
 
-    * Xm, shape (K, nx), K = N·elements + 1: the state at each element boundary t_e
+    * Xm, shape (K, nx), K = n_elements + 1: the state at each element boundary t_e
       (Xm[0] is Z0; only θ(0) is free when the orientation is free);
-    * Xc, shape (Ne, d, nx), Ne = N·elements: the state at collocation point j of
+    * Xc, shape (Ne, d, nx), Ne = n_elements: the state at collocation point j of
       element e, time t_e + τ_j h_e;
     * U, shape (N, 2): the body-frame field (H∥, H⊥) on control interval k, divided by
       the field scale (H = field_scale · U, units H₀).
 
-    Element e belongs to control interval e // elements. States are nondimensional
-    (x, y in ℓ; θ, α in rad).
+    ``position`` (None for the canonical order) puts canonical entry i at w[position[i]]:
+    the stage order of :func:`stage_order` (for fatrop) is such a layout. States are
+    nondimensional (x, y in ℓ; θ, α in rad).
     """
 
     nx: int
@@ -151,6 +226,7 @@ class Layout:
     Ne: int
     d: int
     N: int
+    position: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     @property
     def n_w(self) -> int:
@@ -162,6 +238,14 @@ class Layout:
         b = a + self.Ne * self.d * self.nx
         return slice(0, a), slice(a, b), slice(b, b + 2 * self.N)
 
+    def canonical(self, w: Any) -> Any:
+        """w in the canonical order (numpy or CasADi)."""
+        if self.position is None:
+            return w
+        if isinstance(w, (ca.SX, ca.MX, ca.DM)):
+            return w[self.position.tolist()]
+        return np.asarray(w, dtype=float).ravel()[self.position]
+
     def unpack(self, w: Any) -> tuple[Any, Any, Any]:
         """(Xm (K, nx), Xc (Ne·d, nx), U (N, 2)) from w, numpy or CasADi alike.
 
@@ -169,6 +253,7 @@ class Layout:
         collocation point r % d of element r // d).
         """
         sm, sc, su = self._slices()
+        w = self.canonical(w)
         if isinstance(w, (ca.SX, ca.MX, ca.DM)):
             # column-major reshape of a row-major block: (nx, K) then transpose
             return (
@@ -185,7 +270,12 @@ class Layout:
 
     def pack(self, Xm: np.ndarray, Xc: np.ndarray, U: np.ndarray) -> np.ndarray:
         """The inverse of :meth:`unpack` for numpy arrays."""
-        return np.concatenate([np.ravel(Xm), np.ravel(Xc), np.ravel(U)])
+        flat = np.concatenate([np.ravel(Xm), np.ravel(Xc), np.ravel(U)])
+        if self.position is None:
+            return flat
+        out = np.empty_like(flat)
+        out[self.position] = flat
+        return out
 
 
 @dataclass(frozen=True)
@@ -207,6 +297,11 @@ class CollocationData:
     t_colloc: np.ndarray
 
 
+ORDERS: tuple[str, ...] = ("canonical", "stage")
+"""Orders of the decision vector and the constraints: "canonical" (:class:`Layout`'s blocks,
+element rows then global rows) or "stage" (:func:`stage_order`, for fatrop)."""
+
+
 @dataclass(frozen=True)
 class Transcription(CollocationData):
     """The NLP of one (problem, grid).
@@ -215,18 +310,24 @@ class Transcription(CollocationData):
         problem, grid, layout: what was transcribed and how w is laid out.
         nlp: {"x", "f", "g"} MX expressions of w.
         derivatives: {"grad_f", "jac_g", "hess_lag"}: the assembled derivative
-            Functions, passed to nlpsol.
+            Functions, passed to nlpsol (Ipopt's signatures).
         element_functions: {"c", "J", "H"}: one element's constraints, their Jacobian
             nonzeros and the nonzeros of the upper Hessian of λᵀc.
         element_layout: per-element constraint rows (n_dyn residual+continuity rows,
             nD D rows, then d tube rows in tube mode), nc rows in all.
-        lbx, ubx, lbg, ubg: bounds (numpy).
+        lbx, ubx, lbg, ubg: bounds (numpy), in the transcription's order.
         tau, C, Dc, B, mesh, h, t_colloc: see :class:`CollocationData`.
         field_scale: H = field_scale · U (units H₀).
         p_ref_colloc, p_ref_mesh: the reference at collocation and mesh times (ℓ) or None.
-        g_blocks: name → slice of g, for diagnostics.
+        g_blocks: name → slice of the constraints in the canonical row order (element
+            rows, then exact/point/hmax), for diagnostics and multipliers.
         energy_function, tracking_function: the Functions w → the two terms of the
             objective (energy ∫|H|²dt, penalty w∫|p − p_ref|²dt), nondimensional.
+        order: "canonical" or "stage" (see ORDERS).
+        row_order: None (canonical), or the canonical row of each row of g (stage order).
+        stage_derivatives: in stage order, fatrop's {"nlp_grad_f", "nlp_jac_g",
+            "nlp_hess_l"} (full symmetric Hessian and the gradient of the Lagrangian),
+            None otherwise.
         build_time_s: wall time to build the expressions.
     """
 
@@ -247,12 +348,29 @@ class Transcription(CollocationData):
     element_layout: dict[str, Any]
     energy_function: ca.Function
     tracking_function: ca.Function
+    order: str = "canonical"
+    row_order: np.ndarray | None = field(default=None, repr=False)
+    stage_derivatives: dict[str, ca.Function] | None = field(default=None, repr=False)
     build_time_s: float = 0.0
 
     @property
     def control_of_element(self) -> np.ndarray:
         """Control-interval index of each element."""
-        return np.arange(self.layout.Ne) // self.grid.elements
+        return np.repeat(np.arange(self.grid.N), self.grid.per_interval)
+
+    def g_canonical(self, v: np.ndarray) -> np.ndarray:
+        """A vector over the rows of g (values, bounds, multipliers) in the canonical row order."""
+        v = np.asarray(v, dtype=float).ravel()
+        if self.row_order is None:
+            return v
+        out = np.empty_like(v)
+        out[self.row_order] = v
+        return out
+
+    def g_ordered(self, v_canonical: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`g_canonical`."""
+        v = np.asarray(v_canonical, dtype=float).ravel()
+        return v if self.row_order is None else v[self.row_order]
 
     def fields(self, w: np.ndarray) -> np.ndarray:
         """H per control interval (N, 2), units H₀."""
@@ -287,13 +405,7 @@ class Transcription(CollocationData):
             {
                 "energy_nd": energy,
                 "tracking_term_nd": track,
-                "grid": {
-                    "N": self.grid.N,
-                    "degree": self.grid.degree,
-                    "scheme": self.grid.scheme,
-                    "elements": self.grid.elements,
-                    "grading": self.grid.grading,
-                },
+                "grid": self.grid.to_dict(),
                 "mode": prob.mode,
                 "H_control_mT": (H * sc.field_mT).tolist(),
             }
@@ -343,40 +455,6 @@ def _assembly(nrow: int, ncol: int, rows: np.ndarray, cols: np.ndarray) -> tuple
     return sp, A
 
 
-def _jit_compile(funs: dict[str, ca.Function]) -> dict[str, ca.Function] | None:
-    """The same Functions compiled to C by JIT_COMPILER (one compiler process per
-    Function, run in parallel), or None, after a one-line notice, when there is no
-    compiler or compiling fails (the caller then keeps the interpreted Functions).
-    The compiled Functions have no derivatives: they serve the hand-assembled jac_g and
-    hess_lag only."""
-    log = logging.getLogger(__name__)
-    cc = shutil.which(JIT_COMPILER)
-    if cc is None:
-        log.warning("jit: no C compiler %r on PATH; using CasADi's interpreter instead", JIT_COMPILER)
-        return None
-    out: dict[str, ca.Function] = {}
-    with tempfile.TemporaryDirectory(prefix="ocp_jit_") as tmp:
-        jobs = []
-        for name, f in funs.items():
-            cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-            cg.add(f)
-            cg.generate(tmp + os.sep)
-            src, lib = os.path.join(tmp, f"{name}.c"), os.path.join(tmp, f"{name}.so")
-            cmd = [cc, *JIT_FLAGS, src, "-o", lib, "-lm"]
-            jobs.append((name, lib, subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)))
-        failed = ""
-        for name, lib, proc in jobs:
-            _, err = proc.communicate()
-            if proc.returncode != 0:
-                failed = failed or f"{name}: {err.strip().splitlines()[-1] if err.strip() else proc.returncode}"
-            elif not failed:
-                out[name] = ca.external(name, lib)  # loaded now, so the file may go
-        if failed:
-            log.warning("jit: compiling failed (%s); using CasADi's interpreter instead", failed)
-            return None
-    return out
-
-
 def _triplets(sp: ca.Sparsity) -> tuple[np.ndarray, np.ndarray]:
     r, c = sp.get_triplet()
     return np.asarray(r, dtype=np.int64), np.asarray(c, dtype=np.int64)
@@ -392,30 +470,59 @@ def _collocation(problem: Problem, grid: Grid) -> CollocationData:
     return CollocationData(tau, Cm, Dm.ravel(), Bm.ravel(), mesh, h, t_colloc)
 
 
+# ---- one element's constraints (memoised per swimmer, degree, scheme, mode, field scale) --
+ELEMENT_CACHE_SIZE: int = 32
+"""Element Function sets kept per process (one per swimmer, degree, scheme, tube or not,
+and field scale)."""
+ELEMENT_NAMES: tuple[str, ...] = ("elem_c", "elem_J", "elem_H", "elem_JTlam")
+"""The element Functions: constraints, Jacobian nonzeros, upper-Hessian nonzeros of λᵀc, and
+Jᵀλ (the element's part of the gradient of the Lagrangian, for fatrop)."""
+
+
+@dataclass(frozen=True)
+class _SwimmerKey:
+    """Hashable by the swimmer's parameters (its Functions are derived from them alone),
+    carrying the model that builds the element Functions the first time."""
+
+    params: Any
+    model: Any = field(compare=False, hash=False)
+
+
 @dataclass(frozen=True)
 class _ElementConstraints:
     """One element's constraints as SX Functions of v = [X_start, X_1..X_d, X_end, U] and
     q = [h, p_ref at the d points], with the sparsity of their derivatives."""
 
-    functions: dict[str, ca.Function]  # "elem_c", "elem_J", "elem_H" (maybe compiled)
-    c_sx: ca.Function  # elem_c, interpreted: it keeps its derivatives
+    functions: dict[str, ca.Function]  # ELEMENT_NAMES (interpreted SX Functions)
     J_triplets: tuple[np.ndarray, np.ndarray]
     H_triplets: tuple[np.ndarray, np.ndarray]
     nv: int
+    nq: int
     nc: int
     n_dyn: int
     nD: int
 
 
-def _element_constraints(problem: Problem, grid: Grid, co: CollocationData, fs: float, jit: bool) -> _ElementConstraints:
-    """Collocation residuals, continuity, D(α_j) and the tube of one element."""
-    model = problem.model
-    nx, d = model.nx, grid.degree
-    legendre = grid.scheme == "legendre"
-    Cm, Dm = co.C, co.Dc
+@functools.lru_cache(maxsize=ELEMENT_CACHE_SIZE)
+def _element_constraints(key: _SwimmerKey, degree: int, scheme: str, tube: bool, fs: float) -> _ElementConstraints:
+    """Collocation residuals, continuity, D(α_j) and the tube of one element.
+
+    They depend on the swimmer, the degree, the scheme, whether there is a tube and the
+    field scale ``fs`` (a constant of the expressions, as it always was: a parameter
+    instead changes the rounding of the products, and one regression scenario, bad_line,
+    is sensitive enough to end in another local optimum): the element length and the
+    reference enter through q, so one set of Functions (and its compiled code) serves
+    every N and grid of a problem: the levels of a cascade, the rounds of a refinement."""
+    model = key.model
+    nx, d = model.nx, degree
+    legendre = scheme == "legendre"
+    tau = np.asarray(ca.collocation_points(d, scheme), dtype=float)
+    Cm, Dm, _ = (np.asarray(v, dtype=float) for v in ca.collocation_coeff(list(tau)))
+    Dm = Dm.ravel()
     nv = nx * (d + 2) + 2
+    nq = 1 + 2 * d
     v = ca.SX.sym("v", nv)
-    q = ca.SX.sym("q", 1 + 2 * d)
+    q = ca.SX.sym("q", nq)
     Xs = v[0:nx]
     Xc_e = [v[nx * (1 + j) : nx * (2 + j)] for j in range(d)]
     Xe = v[nx * (d + 1) : nx * (d + 2)]
@@ -433,7 +540,7 @@ def _element_constraints(problem: Problem, grid: Grid, co: CollocationData, fs: 
     n_dyn = nx * (d + 1)
     D_args = [Xc_e[j][3:] for j in range(d)] + ([Xe[3:]] if legendre else [])
     parts_e += [model.D(a) for a in D_args]
-    if problem.mode == "tube":
+    if tube:
         parts_e += [ca.sumsqr(Xc_e[j][0:2] - q[1 + 2 * j : 3 + 2 * j]) for j in range(d)]
     c_e = ca.vertcat(*parts_e)
     nc = c_e.numel()
@@ -446,25 +553,142 @@ def _element_constraints(problem: Problem, grid: Grid, co: CollocationData, fs: 
         "elem_c": ca.Function("elem_c", [v, q], [ca.cse(c_e)]),
         "elem_J": ca.Function("elem_J", [v, q], [ca.cse(ca.vertcat(*J_e.nonzeros()))]),
         "elem_H": ca.Function("elem_H", [v, q, lam_e], [ca.cse(ca.vertcat(*H_e.nonzeros()))]),
+        "elem_JTlam": ca.Function("elem_JTlam", [v, q, lam_e], [ca.cse(ca.mtimes(J_e.T, lam_e))]),
     }
-    c_sx = funs["elem_c"]
-    if jit:
-        funs = _jit_compile(funs) or funs
-    return _ElementConstraints(funs, c_sx, _triplets(J_e.sparsity()), _triplets(H_e.sparsity()), nv, nc, n_dyn, len(D_args))
+    return _ElementConstraints(funs, _triplets(J_e.sparsity()), _triplets(H_e.sparsity()), nv, nq, nc, n_dyn, len(D_args))
 
 
-def _element_index_map(lay: Layout, grid: Grid, nv: int) -> np.ndarray:
-    """V_idx (nv, Ne): where each element's v sits in w (see :class:`Layout`)."""
-    nx, d, Ne, K, m = lay.nx, lay.d, lay.Ne, lay.K, grid.elements
+@functools.lru_cache(maxsize=ELEMENT_CACHE_SIZE)
+def _element_sources(key: _SwimmerKey, degree: int, scheme: str, tube: bool, fs: float, names: tuple[str, ...]) -> tuple[tuple[str, str], ...]:
+    """The C sources of the named element Functions (memoised with them)."""
+    funs = _element_constraints(key, degree, scheme, tube, fs).functions
+    return tuple((n, jitcache.c_source(funs[n])) for n in names)
+
+
+@functools.lru_cache(maxsize=ELEMENT_CACHE_SIZE)
+def _element_compiled(key: _SwimmerKey, degree: int, scheme: str, tube: bool, fs: float, names: tuple[str, ...],
+                      compiler: str, flags: tuple[str, ...]) -> jitcache.Compiled:
+    """The named element Functions compiled (on-disk cache of :mod:`ocp.jit`), memoised per
+    process; a failure is memoised too (not retried in the same process)."""
+    return jitcache.compile_functions(dict(_element_sources(key, degree, scheme, tube, fs, names)), compiler, flags)
+
+
+def element_functions_cached(problem: Problem, grid: Grid, names: tuple[str, ...] = ELEMENT_NAMES[:3]) -> bool:
+    """True when the compiled element Functions of (problem, grid) are in the on-disk cache
+    (then jit costs only loading them)."""
+    key = _SwimmerKey(problem.params, problem.model)
+    srcs = dict(_element_sources(key, grid.degree, grid.scheme, problem.mode == "tube", field_scale_for(problem), names))
+    return jitcache.is_cached(srcs, JIT_COMPILER, JIT_FLAGS)
+
+
+def _element_functions(problem: Problem, grid: Grid, fs: float, use_jit: bool, names: tuple[str, ...]
+                       ) -> tuple[_ElementConstraints, dict[str, ca.Function]]:
+    """The element constraints and the Functions to evaluate (compiled when ``use_jit`` and
+    compiling works; otherwise interpreted, after a one-line notice)."""
+    key = _SwimmerKey(problem.params, problem.model)
+    tube = problem.mode == "tube"
+    el = _element_constraints(key, grid.degree, grid.scheme, tube, fs)
+    funs = {n: el.functions[n] for n in names}
+    if use_jit:
+        res = _element_compiled(key, grid.degree, grid.scheme, tube, fs, names, JIT_COMPILER, JIT_FLAGS)
+        if res.functions is None:
+            logging.getLogger(__name__).warning("jit: %s; using CasADi's interpreter instead", res.failure)
+        else:
+            funs = dict(res.functions)
+    return el, funs
+
+
+# ---- index maps ------------------------------------------------------------------------
+def _canonical_element_index_map(lay: Layout, grid: Grid, nv: int) -> np.ndarray:
+    """V_idx (nv, Ne): the canonical index of each element's v (see :class:`Layout`)."""
+    nx, d, Ne, K = lay.nx, lay.d, lay.Ne, lay.K
     e_idx = np.arange(Ne)
+    ctrl = np.repeat(np.arange(grid.N), grid.per_interval)
     base_c, base_u = K * nx, K * nx + Ne * d * nx
     V_idx = np.empty((nv, Ne), dtype=np.int64)
     V_idx[0:nx] = e_idx[None, :] * nx + np.arange(nx)[:, None]
     for j in range(d):
         V_idx[nx * (1 + j) : nx * (2 + j)] = base_c + (e_idx[None, :] * d + j) * nx + np.arange(nx)[:, None]
     V_idx[nx * (d + 1) : nx * (d + 2)] = (e_idx[None, :] + 1) * nx + np.arange(nx)[:, None]
-    V_idx[nx * (d + 2) :] = base_u + (e_idx[None, :] // m) * 2 + np.arange(2)[:, None]
+    V_idx[nx * (d + 2) :] = base_u + ctrl[None, :] * 2 + np.arange(2)[:, None]
     return V_idx
+
+
+def _global_row_counts(problem: Problem, grid: Grid) -> dict[str, int]:
+    """Rows of each global block, in their canonical order."""
+    out = {}
+    if problem.mode == "exact":
+        out["exact"] = 2 * grid.N
+    elif problem.mode == "point":
+        out["point"] = 2
+    if problem.hmax_mT is not None:
+        out["hmax"] = grid.N
+    return out
+
+
+def stage_order(problem: Problem, grid: Grid, nx: int, nc: int, n_dyn: int) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """The stage order of the variables and constraints, as fatrop's structure detection
+    reads an optimal-control NLP.
+
+    Variables stage by stage, [x_0, u_0, x_1, u_1, …, x_N]: x_k the state at the start of
+    control interval k; u_k = (H_k, then for each element of the interval its collocation
+    states and, from the second element on, the state at its start). Constraints stage by
+    stage: first the nx gap-closing rows x_{k+1} − x_end(x_k, u_k) (the continuity rows of
+    the interval's last element, +1 on x_{k+1}), then every other row of the interval
+    (collocation residuals, inner continuity, D, tube, |H| ≤ Hmax) and the exact-mode row
+    on x_k; the rows on x_N (exact, point) last. Radau only: Legendre's D row at an element
+    end depends on x_{k+1}.
+
+    Returns (order_x, order_g, nu): order_x[i] is the canonical variable at w[i], order_g[i]
+    the canonical row of g's row i, nu[k] the controls of stage k."""
+    if grid.scheme != "radau":
+        raise ValueError(f"the stage order needs scheme 'radau' (Legendre's D row at an element end couples two stages), got {grid.scheme!r}")
+    N, d = grid.N, grid.degree
+    cnt = grid.per_interval
+    ends = np.cumsum(cnt)
+    starts = ends - cnt
+    Ne = int(ends[-1])
+    K = Ne + 1
+    base_c, base_u = K * nx, K * nx + Ne * d * nx
+    glob = _global_row_counts(problem, grid)
+    goff: dict[str, int] = {}
+    off = Ne * nc
+    for name, n in glob.items():
+        goff[name] = off
+        off += n
+    xs: list[np.ndarray] = []
+    gs: list[np.ndarray] = []
+    nu: list[int] = []
+    ar_nx = np.arange(nx)
+    for k in range(N):
+        e0, e1 = int(starts[k]), int(ends[k])
+        xs.append(e0 * nx + ar_nx)
+        u = [base_u + 2 * k + np.arange(2)]
+        for e in range(e0, e1):
+            u.append(base_c + e * d * nx + np.arange(d * nx))
+            if e > e0:
+                u.append(e * nx + ar_nx)
+        nu.append(int(sum(a.size for a in u)))
+        xs += u
+        last = e1 - 1
+        gap = last * nc + d * nx + ar_nx
+        gs.append(gap)
+        for e in range(e0, e1):
+            rows = e * nc + np.arange(nc)
+            if e == last:
+                rows = rows[(rows < gap[0]) | (rows > gap[-1])]
+            gs.append(rows)
+        if "exact" in goff and k >= 1:
+            gs.append(goff["exact"] + 2 * (k - 1) + np.arange(2))
+        if "hmax" in goff:
+            gs.append(np.array([goff["hmax"] + k]))
+    xs.append((K - 1) * nx + ar_nx)
+    nu.append(0)
+    if "exact" in goff:
+        gs.append(goff["exact"] + 2 * (N - 1) + np.arange(2))
+    if "point" in goff:
+        gs.append(goff["point"] + np.arange(2))
+    return np.concatenate(xs), np.concatenate(gs), nu
 
 
 @dataclass(frozen=True)
@@ -481,6 +705,7 @@ class _GlobalTerms:
     g: ca.Function
     J: ca.Function
     H: ca.Function
+    JTlam: ca.Function
     J_triplets: tuple[np.ndarray, np.ndarray]
     H_triplets: tuple[np.ndarray, np.ndarray]
     ng: int
@@ -490,7 +715,7 @@ def _global_terms(problem: Problem, grid: Grid, lay: Layout, co: CollocationData
                   p_ref_c: np.ndarray | None, p_ref_m: np.ndarray | None) -> _GlobalTerms:
     """Objective (energy, penalty), exact/point conditions and |H| ≤ Hmax."""
     sc = problem.params.scales
-    m, K = grid.elements, lay.K
+    K = lay.K
     ws = ca.SX.sym("w", lay.n_w)
     Xm, Xc, U = lay.unpack(ws)
     hk = problem.T_nd / grid.N
@@ -503,7 +728,7 @@ def _global_terms(problem: Problem, grid: Grid, lay: Layout, co: CollocationData
     f_expr = energy + track
     glob: list[tuple[str, ca.SX, np.ndarray, np.ndarray]] = []
     if problem.mode == "exact":
-        ends = (np.arange(1, grid.N + 1) * m).tolist()  # mesh index of each control end
+        ends = np.cumsum(grid.per_interval).tolist()  # mesh index of each control end
         g_ex = ca.vec((Xm[ends, 0:2] - ca.DM(p_ref_m[ends])).T)
         glob.append(("exact", g_ex, np.zeros(g_ex.numel()), np.zeros(g_ex.numel())))
     elif problem.mode == "point":
@@ -520,35 +745,48 @@ def _global_terms(problem: Problem, grid: Grid, lay: Layout, co: CollocationData
     sigma = ca.SX.sym("sigma")
     Jg = ca.jacobian(g_glob, ws)
     Hg = ca.triu(ca.hessian(sigma * f_expr + ca.dot(lam_glob, g_glob), ws)[0])
+    grad_f = ca.gradient(f_expr, ws)
     return _GlobalTerms(
         ws=ws,
         energy=energy,
         track=track,
         blocks=glob,
         f=ca.Function("f", [ws], [f_expr]),
-        grad_f=ca.Function("gradf", [ws], [f_expr, ca.gradient(f_expr, ws)]),
+        grad_f=ca.Function("gradf", [ws], [f_expr, grad_f]),
         g=ca.Function("g_glob", [ws], [g_glob]),
         J=ca.Function("J_glob", [ws], [ca.vertcat(*Jg.nonzeros()) if Jg.nnz() else ca.SX(0, 1)]),
         H=ca.Function("H_glob", [ws, sigma, lam_glob], [ca.vertcat(*Hg.nonzeros()) if Hg.nnz() else ca.SX(0, 1)]),
+        JTlam=ca.Function("JTlam_glob", [ws, sigma, lam_glob], [sigma * grad_f + ca.mtimes(Jg.T, lam_glob)]),
         J_triplets=_triplets(Jg.sparsity()),
         H_triplets=_triplets(Hg.sparsity()),
         ng=ng_glob,
     )
 
 
-def _assemble(lay: Layout, el: _ElementConstraints, gl: _GlobalTerms, V_idx: np.ndarray, Q: np.ndarray
-              ) -> tuple[dict[str, ca.MX], dict[str, ca.Function]]:
-    """The MX NLP {x, f, g} and its derivatives (grad_f, jac_g, hess_lag): element blocks
-    mapped over the elements and summed into the global sparse matrices."""
+@dataclass(frozen=True)
+class _Assembled:
+    nlp: dict[str, ca.MX]
+    derivatives: dict[str, ca.Function]
+    stage_derivatives: dict[str, ca.Function] | None
+
+
+def _assemble(lay: Layout, el: _ElementConstraints, funs: dict[str, ca.Function], gl: _GlobalTerms,
+              V_idx: np.ndarray, Q: np.ndarray, row_order: np.ndarray | None) -> _Assembled:
+    """The MX NLP {x, f, g} and its derivatives (grad_f, jac_g, hess_lag; with a stage
+    order also fatrop's): element blocks mapped over the elements and summed into the
+    global sparse matrices. ``V_idx`` holds positions in w; rows are placed at their
+    position in ``row_order`` (canonical when None)."""
     Ne, nc, nv = lay.Ne, el.nc, el.nv
     e_idx = np.arange(Ne)
-    f_c, f_J, f_H = el.functions["elem_c"], el.functions["elem_J"], el.functions["elem_H"]
+    c_sx = el.functions["elem_c"]
+    f_c, f_J, f_H = funs["elem_c"], funs["elem_J"], funs["elem_H"]
     Jr, Jc = el.J_triplets
     Hr, Hc = el.H_triplets
     Jgr, Jgc = gl.J_triplets
     Hgr, Hgc = gl.H_triplets
     ng_el = nc * Ne
     ng = ng_el + gl.ng
+    row_pos = np.arange(ng) if row_order is None else np.argsort(row_order)
     x = ca.MX.sym("x", lay.n_w)
     p = ca.MX.sym("p", 0, 1)
     lam_f = ca.MX.sym("lam_f")
@@ -556,32 +794,58 @@ def _assemble(lay: Layout, el: _ElementConstraints, gl: _GlobalTerms, V_idx: np.
     Vx = ca.reshape(x[V_idx.T.ravel().tolist()], nv, Ne)
     Qd = ca.DM(Q)
     par = ("serial", 1)  # measured: 'thread' with 2 threads was slower on 2 cores
-    g_mx = ca.vertcat(ca.vec(el.c_sx.map(Ne, *par)(Vx, Qd)), gl.g(x))
-    g_fast = ca.vertcat(ca.vec(f_c.map(Ne, *par)(Vx, Qd)), gl.g(x)) if f_c is not el.c_sx else g_mx
+
+    def ordered(expr: ca.MX) -> ca.MX:
+        return expr if row_order is None else expr[row_order.tolist()]
+
+    g_mx = ordered(ca.vertcat(ca.vec(c_sx.map(Ne, *par)(Vx, Qd)), gl.g(x)))
+    g_fast = ordered(ca.vertcat(ca.vec(f_c.map(Ne, *par)(Vx, Qd)), gl.g(x))) if f_c is not c_sx else g_mx
     # Jacobian: element rows e·nc + r, columns V_idx[c, e]
-    rows = np.concatenate([(e_idx[None, :] * nc + Jr[:, None]).ravel(order="F"), ng_el + Jgr])
+    rows = row_pos[np.concatenate([(e_idx[None, :] * nc + Jr[:, None]).ravel(order="F"), ng_el + Jgr])]
     cols = np.concatenate([V_idx[Jc, :].ravel(order="F"), Jgc])
     spJ, AJ = _assembly(ng, lay.n_w, rows, cols)
     J_nz = ca.vertcat(ca.vec(f_J.map(Ne, *par)(Vx, Qd)), gl.J(x))
-    jac_g = ca.Function("jac_g", [x, p], [g_fast, ca.MX(spJ, ca.mtimes(AJ, J_nz))], ["x", "p"], ["g", "jac_g_x"])
+    J_mx = ca.MX(spJ, ca.mtimes(AJ, J_nz))
+    jac_g = ca.Function("jac_g", [x, p], [g_fast, J_mx], ["x", "p"], ["g", "jac_g_x"])
     # Hessian (upper triangle): local (i, j) → global (min, max) of V_idx
     gi, gj = V_idx[Hr, :], V_idx[Hc, :]
-    rows = np.concatenate([np.minimum(gi, gj).ravel(order="F"), np.minimum(Hgr, Hgc)])
-    cols = np.concatenate([np.maximum(gi, gj).ravel(order="F"), np.maximum(Hgr, Hgc)])
+    hi = np.concatenate([gi.ravel(order="F"), Hgr])
+    hj = np.concatenate([gj.ravel(order="F"), Hgc])
+    rows, cols = np.minimum(hi, hj), np.maximum(hi, hj)
     spH, AH = _assembly(lay.n_w, lay.n_w, rows, cols)
-    lam_el = ca.reshape(lam_g[0:ng_el], nc, Ne)
-    H_nz = ca.vertcat(ca.vec(f_H.map(Ne, *par)(Vx, Qd, lam_el)), gl.H(x, lam_f, lam_g[ng_el:]))
+    lam_can = lam_g if row_order is None else lam_g[row_pos.tolist()]  # canonical order
+    lam_el = ca.reshape(lam_can[0:ng_el], nc, Ne)
+    H_nz = ca.vertcat(ca.vec(f_H.map(Ne, *par)(Vx, Qd, lam_el)), gl.H(x, lam_f, lam_can[ng_el:]))
     hess_lag = ca.Function(
         "hess_lag", [x, p, lam_f, lam_g], [ca.MX(spH, ca.mtimes(AH, H_nz))], ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]
     )
     grad_f = ca.Function("grad_f", [x, p], list(gl.grad_f(x)), ["x", "p"], ["f", "grad_f_x"])
     nlp = {"x": x, "f": gl.f(x), "g": g_mx}
-    return nlp, {"grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess_lag}
+    stage = None
+    if row_order is not None:
+        # fatrop's signatures: the full symmetric Hessian (each off-diagonal triplet
+        # mirrored) and the gradient of the Lagrangian σ∇f + Jᵀλ (element parts summed)
+        off = rows != cols
+        spS, AS = _assembly(lay.n_w, lay.n_w, np.concatenate([rows, cols[off]]), np.concatenate([cols, rows[off]]))
+        S_nz = ca.vertcat(H_nz, H_nz[np.nonzero(off)[0].tolist()])
+        gv = V_idx.ravel(order="F")  # element e's v entries, element-major, like JTl
+        spL, AL = _assembly(lay.n_w, 1, gv, np.zeros_like(gv))
+        JTl = ca.vec(funs["elem_JTlam"].map(Ne, *par)(Vx, Qd, lam_el))
+        grad_L = ca.densify(ca.MX(spL, ca.mtimes(AL, JTl))) + gl.JTlam(x, lam_f, lam_can[ng_el:])
+        stage = {
+            "nlp_grad_f": ca.Function("nlp_grad_f", [x, p], [gl.grad_f(x)[1]], ["x", "p"], ["grad_f_x"]),
+            "nlp_jac_g": ca.Function("nlp_jac_g", [x, p], [g_fast, J_mx], ["x", "p"], ["g", "jac_g_x"]),
+            "nlp_hess_l": ca.Function(
+                "nlp_hess_l", [x, p, lam_f, lam_g], [grad_L, ca.MX(spS, ca.mtimes(AS, S_nz))],
+                ["x", "p", "lam_f", "lam_g"], ["grad_gamma_x", "hess_gamma_x_x"],
+            ),
+        }
+    return _Assembled(nlp, {"grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess_lag}, stage)
 
 
 def _bounds(problem: Problem, grid: Grid, lay: Layout, el: _ElementConstraints, gl: _GlobalTerms
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, slice]]:
-    """lbx, ubx, lbg, ubg and the names of the blocks of g."""
+    """lbx, ubx (in w's order), lbg, ubg (canonical rows) and the names of the blocks of g."""
     sc = problem.params.scales
     nx, d, Ne, K = lay.nx, lay.d, lay.Ne, lay.K
     tube = problem.mode == "tube"
@@ -618,24 +882,29 @@ def _bounds(problem: Problem, grid: Grid, lay: Layout, el: _ElementConstraints, 
     return lay.pack(lo_m, lo_c, lo_u), lay.pack(hi_m, hi_c, hi_u), lbg, ubg, g_blocks
 
 
-def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False) -> Transcription:
+def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False, order: str = "canonical") -> Transcription:
     """Build the NLP of ``problem`` on ``grid`` (see :class:`Layout` for w).
 
     The constraints of each element (collocation residuals, continuity, D(α_j), the
     tube) are one small SX Function of the element's own unknowns, mapped over the
     elements; its Jacobian and the Hessian of its Lagrangian are taken per element and
     summed into the global sparse matrices, so evaluation and build costs grow linearly
-    in the number of elements. The few global terms (objective, exact/point conditions,
-    |H| ≤ Hmax) are SX of w. ``jit`` compiles the element Functions with JIT_COMPILER
-    (on the benchmark grid 6x less time in function evaluations, 2-3 s more to build;
-    bit-identical values); without a working compiler it logs one warning line and
-    builds without jit. Every element Function has its common subexpressions merged.
+    in the number of elements. The element Functions depend on the swimmer, degree,
+    scheme, mode and field scale only and are built once per process for each (and, with
+    ``jit``, compiled once per machine: the on-disk cache of :mod:`ocp.jit`). The few global
+    terms (objective, exact/point conditions, |H| ≤ Hmax) are SX of w. ``jit`` compiles
+    the element Functions with JIT_COMPILER (on the benchmark grid 6x less time in
+    function evaluations; bit-identical values); without a working compiler it logs one
+    warning line and builds without jit. ``order="stage"`` lays w and g out stage by
+    stage (:func:`stage_order`) and adds fatrop's derivative Functions.
 
     Steps: the collocation grid and coefficients, one element's constraints, the index
     map of every element's unknowns in w, the global terms, the assembly, the bounds.
     """
+    if order not in ORDERS:
+        raise ValueError(f"order must be one of {ORDERS}, got {order!r}")
     t_start = time.perf_counter()
-    lay = Layout(nx=problem.model.nx, K=grid.n_elements + 1, Ne=grid.n_elements, d=grid.degree, N=grid.N)
+    nx = problem.model.nx
     co = _collocation(problem, grid)
     fs = field_scale_for(problem)
     p_ref_c = p_ref_m = None
@@ -643,22 +912,33 @@ def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False) -> T
         pf = problem.path.functions(problem.params.scales)
         p_ref_c = np.array(pf.p.map(co.t_colloc.size)(co.t_colloc.reshape(1, -1))).T  # Ne·d × 2
         p_ref_m = np.array(pf.p.map(co.mesh.size)(co.mesh.reshape(1, -1))).T  # K × 2
-    el = _element_constraints(problem, grid, co, fs, jit)
-    V_idx = _element_index_map(lay, grid, el.nv)
-    Q = np.zeros((1 + 2 * grid.degree, lay.Ne))
+    names = ELEMENT_NAMES if order == "stage" else ELEMENT_NAMES[:3]
+    el, funs = _element_functions(problem, grid, fs, jit, names)
+    order_x = order_g = None
+    position = None
+    if order == "stage":
+        order_x, order_g, _ = stage_order(problem, grid, nx, el.nc, el.n_dyn)
+        position = np.argsort(order_x)
+    lay = Layout(nx=nx, K=grid.n_elements + 1, Ne=grid.n_elements, d=grid.degree, N=grid.N, position=position)
+    V_idx = _canonical_element_index_map(lay, grid, el.nv)
+    if position is not None:
+        V_idx = position[V_idx]
+    Q = np.zeros((el.nq, lay.Ne))
     Q[0] = co.h
     if p_ref_c is not None:
         Q[1:] = p_ref_c.reshape(lay.Ne, 2 * grid.degree).T
     gl = _global_terms(problem, grid, lay, co, fs, p_ref_c, p_ref_m)
-    nlp, derivatives = _assemble(lay, el, gl, V_idx, Q)
+    asm = _assemble(lay, el, funs, gl, V_idx, Q, order_g)
     lbx, ubx, lbg, ubg, g_blocks = _bounds(problem, grid, lay, el, gl)
+    if order_g is not None:
+        lbg, ubg = lbg[order_g], ubg[order_g]
     return Transcription(
         problem=problem,
         grid=grid,
         layout=lay,
-        nlp=nlp,
-        derivatives=derivatives,
-        element_functions={"c": el.functions["elem_c"], "J": el.functions["elem_J"], "H": el.functions["elem_H"]},
+        nlp=asm.nlp,
+        derivatives=asm.derivatives,
+        element_functions={"c": funs["elem_c"], "J": funs["elem_J"], "H": funs["elem_H"]},
         lbx=lbx,
         ubx=ubx,
         lbg=lbg,
@@ -671,5 +951,8 @@ def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False) -> T
         element_layout={"n_dyn": el.n_dyn, "nD": el.nD, "nc": el.nc, "tube": problem.mode == "tube"},
         energy_function=ca.Function("energy", [gl.ws], [gl.energy]),
         tracking_function=ca.Function("track", [gl.ws], [gl.track]),
+        order=order,
+        row_order=order_g,
+        stage_derivatives=asm.stage_derivatives,
         build_time_s=time.perf_counter() - t_start,
     )

@@ -1,5 +1,5 @@
 """Shared fixtures: the paper's swimmer (built once per test session), the slow test line,
-and a small scenario file."""
+a small scenario file, and an empty compile cache for the session (as on a fresh clone)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import pytest
 
 from models import SwimmerParams, build_model
 from models.swimmer import SwimmerModel
+from ocp.jit import CACHE_ENV as JIT_CACHE_ENV
 from ocp.paths import Line, SpeedProfile
 from ocp.problem import Problem
 
@@ -40,6 +41,15 @@ N = 6
 eps_um = [0.5, 1.0]
 """
 """A 1 μm circle in 10 τ, tube 0.5 μm, N = 6: a scenario that solves in about a second."""
+
+
+@pytest.fixture(scope="session", autouse=True)
+def empty_jit_cache(tmp_path_factory: pytest.TempPathFactory):
+    """The compiled-Function cache of ocp.jit in a fresh folder for the whole session: no
+    test depends on what an earlier run (or the user) compiled."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv(JIT_CACHE_ENV, str(tmp_path_factory.mktemp("jit_cache")))
+        yield
 
 
 @pytest.fixture(scope="session")
