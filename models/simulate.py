@@ -174,6 +174,49 @@ def simulate_nd(
     return SimulationResult(grid, out, True, "completed", f"completed interval by interval after: {message}")
 
 
+def simulate_steps(
+    model: SwimmerModel,
+    Z_starts: np.ndarray,
+    t_starts: np.ndarray,
+    h: np.ndarray | float,
+    H: np.ndarray,
+    *,
+    frame: Frame = "body",
+    rtol: float = DEFAULT_RTOL,
+    atol: float = DEFAULT_ATOL,
+) -> np.ndarray:
+    """Independent steps, nondimensional: from each state Z_starts[k] at t_starts[k] (τ),
+    integrate over h[k] (τ) under the constant field H[k] (H₀), all in one mapped CVODES
+    call; the end states (K, n+2), NaN rows where the integrator failed.
+
+    One-step checks of a plan use it: each step starts from the plan's own state, so the
+    steps' errors are local, not accumulated."""
+    Zs = np.atleast_2d(np.asarray(Z_starts, dtype=float))
+    K = Zs.shape[0]
+    if Zs.shape[1] != model.nx:
+        raise ValueError(f"Z_starts must have {model.nx} columns, got {Zs.shape}")
+    t0 = np.asarray(t_starts, dtype=float).ravel()
+    hk = np.broadcast_to(np.asarray(h, dtype=float), (K,)).astype(float)
+    Hk = np.asarray(H, dtype=float).reshape(K, 2)
+    for name, arr in (("Z_starts", Zs), ("t_starts", t0), ("h", hk), ("H", Hk)):
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} must be finite")
+    if t0.size != K or np.any(hk <= 0):
+        raise ValueError(f"t_starts must have {K} entries and h must be positive")
+    F = _interval_integrator(model, frame, None, rtol, atol)
+    P = np.column_stack([t0, hk, Hk, np.zeros((K, 2))])
+    try:
+        return np.array(F.map(K)(x0=Zs.T, p=P.T)["xf"]).T
+    except RuntimeError:
+        out = np.full((K, model.nx), np.nan)
+        for k in range(K):
+            try:
+                out[k] = np.array(F(x0=Zs[k], p=P[k])["xf"]).ravel()
+            except RuntimeError:
+                pass
+        return out
+
+
 def _checked_field_fn(field: Callable) -> Callable:
     t = ca.SX.sym("t")
     try:
@@ -245,4 +288,4 @@ def elastic_energy_nd(params: SwimmerParams, alpha: np.ndarray) -> np.ndarray:
     return 0.5 * np.sum(k * (a - rest) ** 2, axis=1)
 
 
-__all__ = ["SimulationResult", "ode_function", "simulate", "simulate_nd", "elastic_energy_nd"]
+__all__ = ["SimulationResult", "ode_function", "simulate", "simulate_nd", "simulate_steps", "elastic_energy_nd"]

@@ -57,6 +57,9 @@ class Solution:
         T_s: the problem's horizon (s), or None (then the last time is the horizon).
         energy_mT2_s: ∫|H|² dt in mT²·s.
         stats: solver statistics and figures of merit (JSON-serialisable).
+        multipliers: a collocation solve's constraint multipliers as densities in time
+            (:mod:`ocp.warmstart`), for a primal-dual warm start on another grid; None
+            otherwise. Not written to the files.
         collocation: optional collocation data to sample between grid points:
             {"tau": (d+1,) local points in [0, 1] starting with 0,
              "Xc": (Ne, d+1, n+2) nondimensional states at those points of each of the
@@ -79,6 +82,7 @@ class Solution:
     energy_mT2_s: float = float("nan")
     stats: dict[str, Any] = field(default_factory=dict)
     collocation: dict[str, Any] | None = None
+    multipliers: dict[str, Any] | None = field(default=None, repr=False, compare=False)
 
     # ---- derived quantities -------------------------------------------------------
     @property

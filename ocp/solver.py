@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import MISSING, asdict, dataclass, fields
+from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from types import MappingProxyType
 from typing import Any
 
@@ -27,10 +27,12 @@ import casadi as ca
 import numpy as np
 
 from models.simulate import simulate_nd
-from ocp.collocation import Grid, Transcription, transcribe
+from ocp import cascade, fatrop, refine as refinement, warmstart
+from ocp.collocation import Grid, Transcription, element_functions_cached, transcribe
 from ocp.interrupts import stop_signals_deferred
 from ocp.problem import Problem
 from ocp.solution import Solution
+from ocp.warmstart import WarmStart
 
 ACCEPTED_STATUSES: tuple[str, ...] = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 """Ipopt return statuses counted as success."""
@@ -42,6 +44,14 @@ RESIM_ATOL: float = 1e-12
 """CVODES absolute tolerance of the re-simulation (ℓ, rad)."""
 INIT_KINDS: tuple[str, ...] = ("rest", "explicit", "cascade")
 """The named initial guesses."""
+INIT_AUTO: str = "auto"
+"""``solve``'s default start: "cascade" from cascade.AUTO_N control intervals on (uniform
+grids), "rest" below."""
+SOLVERS: tuple[str, ...] = ("ipopt", "fatrop")
+"""The NLP solvers: Ipopt with MUMPS (the default) or fatrop (:mod:`ocp.fatrop`)."""
+WARM_START_PUSH: float = 1e-9
+"""Ipopt's warm_start_{bound,slack_bound,mult_bound}_push and _frac for a primal-dual
+start: the warm-started point is kept where it is, not pushed into the interior."""
 JIT_AUTO_ELEMENTS: int = 200
 """With jit="auto", compile the element Functions from this many collocation elements on:
 measured break-even of the 1.3-1.9 s compile against the evaluation time saved lies
@@ -109,6 +119,11 @@ class IpoptOptions:
         nlp_scaling_method: "gradient-based" or "none".
         hessian_approximation: "exact" or "limited-memory".
         bound_relax_factor: Ipopt's relaxation of the bounds.
+        mu_init, bound_push, bound_frac: the barrier's start and how far the initial
+            point is pushed inside its bounds (Ipopt's defaults).
+        warm_start_init_point, warm_start_*: a primal-dual start ("yes" with the
+            multipliers given; :meth:`warm`).
+        mumps_pivot_order: MUMPS's ordering (7: automatic, Ipopt's default; 0: AMD).
     """
 
     tol: float = 1e-8
@@ -124,6 +139,24 @@ class IpoptOptions:
     nlp_scaling_method: str = "gradient-based"
     hessian_approximation: str = "exact"
     bound_relax_factor: float = 1e-10
+    mu_init: float = 0.1
+    bound_push: float = 1e-2
+    bound_frac: float = 1e-2
+    warm_start_init_point: str = "no"
+    warm_start_bound_push: float = 1e-3
+    warm_start_bound_frac: float = 1e-3
+    warm_start_slack_bound_push: float = 1e-3
+    warm_start_slack_bound_frac: float = 1e-3
+    warm_start_mult_bound_push: float = 1e-3
+    mumps_pivot_order: int = 7
+
+    def warm(self, mu_init: float) -> "IpoptOptions":
+        """These options for a primal-dual warm start with barrier parameter ``mu_init``."""
+        p = WARM_START_PUSH
+        return replace(
+            self, warm_start_init_point="yes", mu_init=mu_init, warm_start_bound_push=p, warm_start_bound_frac=p,
+            warm_start_slack_bound_push=p, warm_start_slack_bound_frac=p, warm_start_mult_bound_push=p,
+        )
 
     def nlpsol_options(self) -> dict[str, Any]:
         """Options dict for ``casadi.nlpsol(..., 'ipopt', opts)``."""
@@ -401,7 +434,11 @@ def explicit_guess(problem: Problem) -> Solution:
 
 @dataclass
 class _Built:
-    """One transcription with its Ipopt solver, reused by every start tried on it."""
+    """One transcription with its solver, reused by every start tried on it.
+
+    ``jit_rule`` is the caller's jit request (True, False or "auto"), which the coarse
+    levels of a cascade resolve for their own size; ``resimulate``: re-simulate each
+    result (refinement rounds judge themselves)."""
 
     problem: Problem
     grid: Grid
@@ -409,30 +446,83 @@ class _Built:
     jit: bool
     tr: Transcription
     nlp_solver: ca.Function
-    callback: _Progress
+    callback: _Progress | None
     build_time_s: float
     explicit: Solution | None = None  # computed once if asked for
+    solver: str = "ipopt"
+    fatrop_options: fatrop.FatropOptions = field(default_factory=fatrop.FatropOptions)
+    jit_rule: bool | str = "auto"
+    resimulate: bool = True
+    progress: Any = None
+    warm_solvers: dict[float, ca.Function] = field(default_factory=dict)
+
+    def solver_for(self, start: np.ndarray | WarmStart) -> ca.Function:
+        """The nlpsol for a start: Ipopt with its warm-start options for a primal-dual
+        start (built once per barrier start), else the one built."""
+        if self.solver != "ipopt" or not isinstance(start, WarmStart):
+            return self.nlp_solver
+        mu = float(start.mu_init)
+        if mu not in self.warm_solvers:
+            warm = self.ipopt.warm(mu)
+            opts = {**warm.nlpsol_options(), **self.tr.derivatives}
+            if self.callback is not None:
+                opts["iteration_callback"] = self.callback
+            self.warm_solvers[mu] = _build_solver(self.tr, opts, warm)
+        return self.warm_solvers[mu]
 
 
-def _build(problem: Problem, grid: Grid, ipopt: IpoptOptions, progress: Any, jit: bool) -> _Built:
+def _resolve_jit(jit: bool | str, problem: Problem, grid: Grid) -> bool:
+    """jit="auto": compile from JIT_AUTO_ELEMENTS elements on, or whenever the compiled
+    element Functions are already in the on-disk cache (then it costs only loading them)."""
+    if isinstance(jit, str) and jit == "auto":
+        return grid.n_elements >= JIT_AUTO_ELEMENTS or element_functions_cached(problem, grid)
+    return bool(jit)
+
+
+def _build(problem: Problem, grid: Grid, ipopt: IpoptOptions, progress: Any, jit: bool | str,
+           solver: str = "ipopt", fatrop_options: fatrop.FatropOptions = fatrop.FatropOptions(),
+           resimulate: bool = True) -> _Built:
     t_build = time.perf_counter()
-    tr = transcribe(problem, grid, jit=jit)
+    use_jit = _resolve_jit(jit, problem, grid)
+    tr = transcribe(problem, grid, jit=use_jit, order="stage" if solver == "fatrop" else "canonical")
     _check_transcribed_path(tr)
-    opts = ipopt.nlpsol_options()
-    opts.update(tr.derivatives)
     report = None if not progress else (_print_progress if progress is True else progress)
-    cb = _Progress(tr, report)
-    opts["iteration_callback"] = cb
-    nlp_solver = _build_solver(tr, opts, ipopt)
-    return _Built(problem, grid, ipopt, jit, tr, nlp_solver, cb, time.perf_counter() - t_build)
+    cb: _Progress | None = None
+    if solver == "fatrop":  # no iteration callback: fatrop's interface does not call one
+        nlp_solver = fatrop.build(tr, fatrop_options)
+    else:
+        opts = ipopt.nlpsol_options()
+        opts.update(tr.derivatives)
+        cb = _Progress(tr, report)
+        opts["iteration_callback"] = cb
+        nlp_solver = _build_solver(tr, opts, ipopt)
+    return _Built(problem, grid, ipopt, use_jit, tr, nlp_solver, cb, time.perf_counter() - t_build,
+                  solver=solver, fatrop_options=fatrop_options, jit_rule=jit, resimulate=resimulate, progress=progress)
 
 
-def initial_guess(built: _Built, init: str | Solution) -> tuple[np.ndarray | Solution, dict[str, Any]]:
-    """The decision vector of a start, and what to record about it; for a cascade whose
-    coarse solve was interrupted, that coarse Solution instead (what exists)."""
+def _rebuild(built: _Built, grid: Grid, resimulate: bool = False, progress: Any = None) -> _Built:
+    """A build of another grid with the same problem, options, solver and jit request."""
+    return _build(built.problem, grid, built.ipopt, progress, built.jit_rule, built.solver, built.fatrop_options, resimulate)
+
+
+def _warm_start(tr: Transcription, sol: Solution, mu_init: float) -> np.ndarray | WarmStart:
+    """``sol`` resampled on ``tr``, with its multipliers when it carries them."""
+    x0 = guess_from_solution(tr, sol)
+    if sol.multipliers is None:
+        return x0
+    lam_g0, lam_x0 = warmstart.multipliers_for(tr, sol.multipliers)
+    return WarmStart(x0, lam_g0, lam_x0, mu_init)
+
+
+def initial_guess(built: _Built, init: str | Solution, duals: bool = False) -> tuple[np.ndarray | WarmStart | Solution, dict[str, Any]]:
+    """The start (a decision vector, or with ``duals`` and a Solution that carries
+    multipliers, a primal-dual WarmStart), and what to record about it; for a cascade
+    whose coarse solve was interrupted, that coarse Solution instead (what exists)."""
     tr, problem = built.tr, built.problem
     info: dict[str, Any] = {"init": init if isinstance(init, str) else f"solution:{init.method}"}
     if isinstance(init, Solution):
+        if duals:
+            return _warm_start(tr, init, refinement.MU_INIT), info
         return guess_from_solution(tr, init), info
     if init == "rest":
         return rest_guess(tr), info
@@ -443,34 +533,57 @@ def initial_guess(built: _Built, init: str | Solution) -> tuple[np.ndarray | Sol
         info["init_explicit_status"] = guess.status
         info["init_explicit_t_end_s"] = float(guess.t[-1])
         return guess_from_solution(tr, guess), info
-    coarse_grid = built.grid.halved()
-    coarse = _attempt(_build(problem, coarse_grid, built.ipopt, None, built.jit), "rest")
+
+    def solve_level(grid: Grid, prev: Solution | None) -> Solution:
+        b = _rebuild(built, grid, resimulate=False)
+        if prev is None:
+            return _attempt(b, "rest")
+        return _run_solver(b, _warm_start(b.tr, prev, cascade.MU_INIT), {"init": f"cascade level N={prev.stats['grid']['N']}"}, 0.0)
+
+    coarse, levels = cascade.coarse_levels(built.grid, solve_level, lambda s: s.status == INTERRUPTED_STATUS)
+    if coarse is None:  # N at or below the coarsest level: a rest start
+        return rest_guess(tr), info
     if coarse.status == INTERRUPTED_STATUS:  # what exists is the coarse iterate
-        coarse.stats["interrupted_in"] = f"cascade: the N = {coarse_grid.N} solve"
+        coarse.stats["interrupted_in"] = f"cascade: the N = {coarse.stats['grid']['N']} solve"
+        coarse.stats["cascade"] = levels
         return coarse, info
-    info["init_iterations"] = coarse.stats["iterations"]
+    info["cascade"] = levels
+    info["init_iterations"] = int(sum(lv["iterations"] or 0 for lv in levels))
     info["init_status"] = coarse.status
-    info["init_wall_time_s"] = coarse.stats["wall_time_s"]
-    return guess_from_solution(tr, coarse), info
+    info["init_wall_time_s"] = float(sum(lv["wall_time_s"] for lv in levels))
+    return _warm_start(tr, coarse, cascade.MU_INIT), info
 
 
-def _run_ipopt(built: _Built, x0: np.ndarray, info: dict[str, Any], init_time: float) -> Solution:
-    """One Ipopt run from ``x0``: the Solution with the status and success decided once."""
+def _run_solver(built: _Built, start: np.ndarray | WarmStart, info: dict[str, Any], init_time: float) -> Solution:
+    """One solver run from ``start``: the Solution with the status and success decided once,
+    and its multipliers (as densities, for the next warm start)."""
     tr = built.tr
-    t0 = time.perf_counter()
+    args: dict[str, Any] = {"lbx": tr.lbx, "ubx": tr.ubx, "lbg": tr.lbg, "ubg": tr.ubg}
+    if isinstance(start, WarmStart):
+        args.update(x0=start.x0, lam_g0=start.lam_g0, lam_x0=start.lam_x0)
+    else:
+        args["x0"] = start
+    nlp_solver = built.solver_for(start)
+    t0, c0 = time.perf_counter(), time.process_time()
     with stop_signals_deferred() as stop_requests:
-        built.callback.restart(stop_requests)
-        result = built.nlp_solver(x0=x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
-    wall = time.perf_counter() - t0
-    st = built.nlp_solver.stats()
+        if built.callback is not None:
+            built.callback.restart(stop_requests)
+        result = nlp_solver(**args)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    st = nlp_solver.stats()
     x_opt = np.asarray(result["x"], dtype=float).ravel()
     g_opt = np.asarray(result["g"], dtype=float).ravel()
     eval_keys = [k for k in st if k.startswith("t_wall_nlp_")]
     viol = float(np.max(np.concatenate([[0.0], tr.lbg - g_opt, g_opt - tr.ubg])))
-    status = str(st.get("return_status", "unknown"))
+    if built.solver == "fatrop":
+        status = fatrop.status_of(st, built.fatrop_options)
+    else:
+        status = str(st.get("return_status", "unknown"))
     interrupted = bool(stop_requests)
     if interrupted:
         resim = _skipped_resimulation("interrupted")
+    elif not built.resimulate:
+        resim = _skipped_resimulation("not asked for")
     elif status in NO_RESIM_STATUSES or not np.all(np.isfinite(x_opt)):
         resim = _skipped_resimulation(f"Ipopt status {status}")
     else:
@@ -484,6 +597,7 @@ def _run_ipopt(built: _Built, x0: np.ndarray, info: dict[str, Any], init_time: f
         "iterations": int(st.get("iter_count", -1)),
         "objective": float(result["f"]),
         "wall_time_s": wall,
+        "cpu_time_s": cpu,
         "build_time_s": built.build_time_s,
         "init_time_s": init_time,
         "nlp_eval_s": float(sum(st[k] for k in eval_keys)),
@@ -492,21 +606,36 @@ def _run_ipopt(built: _Built, x0: np.ndarray, info: dict[str, Any], init_time: f
         "n_variables": tr.layout.n_w,
         "n_constraints": int(tr.lbg.size),
         "field_scale_H0": tr.field_scale,
+        "solver": built.solver,
+        "jit": bool(built.jit),
         "return_status": outcome.return_status,
         "interrupted": outcome.interrupted,
         "hint": outcome.hint,
         **info,
         **resim,
     }
-    return tr.solution_from(x_opt, stats, status=outcome.status, success=outcome.success)
+    sol = tr.solution_from(x_opt, stats, status=outcome.status, success=outcome.success)
+    lam_g = np.asarray(result["lam_g"], dtype=float).ravel()
+    lam_x = np.asarray(result["lam_x"], dtype=float).ravel()
+    if np.all(np.isfinite(lam_g)) and np.all(np.isfinite(lam_x)):
+        sol.multipliers = warmstart.densities(tr, lam_g, lam_x)
+    return sol
 
 
-def _attempt(built: _Built, init: str | Solution) -> Solution:
+def _run_ipopt(built: _Built, x0: np.ndarray, info: dict[str, Any], init_time: float) -> Solution:
+    """One Ipopt run from ``x0`` (see :func:`_run_solver`)."""
+    return _run_solver(built, x0, info, init_time)
+
+
+def _attempt(built: _Built, init: str | Solution, duals: bool = False) -> Solution:
     t_init = time.perf_counter()
-    x0, info = initial_guess(built, init)
-    if isinstance(x0, Solution):
-        return x0
-    return _run_ipopt(built, x0, info, time.perf_counter() - t_init)
+    start, info = initial_guess(built, init, duals)
+    if isinstance(start, Solution):
+        return start
+    sol = _run_solver(built, start, info, time.perf_counter() - t_init)
+    if "cascade" in sol.stats:
+        sol.stats["cascade"] = [*sol.stats["cascade"], cascade.level_record(sol, sol.stats["cpu_time_s"], sol.stats["wall_time_s"])]
+    return sol
 
 
 # ---- re-simulation ----------------------------------------------------------------------
@@ -540,54 +669,121 @@ def resimulate(tr: Transcription, x_opt: np.ndarray) -> dict[str, Any]:
     }
 
 
+def _resim_figures(sol: Solution, err_um: float) -> dict[str, Any]:
+    """The re-simulation entries of stats from a whole-horizon check (μm)."""
+    ell = sol.params.length_um
+    return {"resim_error_um": err_um, "resim_error_ell": err_um / ell, "resim_status": "completed" if math.isfinite(err_um) else "integrator_failed"}
+
+
 # ---- solve ------------------------------------------------------------------------------
 def solve(
     problem: Problem,
     grid: Grid = Grid(),
-    init: str | Solution = "rest",
+    init: str | Solution = INIT_AUTO,
     ipopt: IpoptOptions = IpoptOptions(),
     progress: bool | Callable[[dict[str, float]], None] | None = None,
     *,
     jit: bool | str = "auto",
+    solver: str = "ipopt",
+    refine: float | None = None,
+    duals: bool = False,
+    fatrop_options: fatrop.FatropOptions = fatrop.FatropOptions(),
 ) -> Solution:
-    """Transcribe, solve with Ipopt, re-simulate; a :class:`Solution` in physical units.
+    """Transcribe, solve, re-simulate; a :class:`Solution` in physical units.
 
     Args:
         problem: what to solve.
-        grid: the collocation grid.
-        init: "rest" (every state Z0, H = 0), "explicit" (the explicit method's solution,
-            continued after it stops), "cascade" (solve on N/2 from rest, interpolate), or
-            a Solution to resample.
+        grid: the collocation grid (with ``refine``: the first round's).
+        init: "auto" (default: "cascade" from cascade.AUTO_N control intervals on, else
+            "rest"), "rest" (every state Z0, H = 0), "explicit" (the explicit method's
+            solution, continued after it stops), "cascade" (the multi-level cascade of
+            :mod:`ocp.cascade`: halving down to a coarse grid solved from rest, then
+            doubling up, each level warm-started primal and dual; stats["cascade"] lists
+            the levels), or a Solution to resample.
         ipopt: Ipopt options.
         progress: None/False (quiet), True (print a line every PROGRESS_EVERY iterations)
             or a callable receiving a dict (iteration, objective, constraint_violation,
-            elapsed_s) as often.
+            elapsed_s) as often (Ipopt only).
         jit: compile the element Functions with the system C compiler (see
-            :func:`ocp.collocation.transcribe`): 1-2 s more to build, about 6 times less
-            time in function evaluations. "auto" (default) compiles from
-            JIT_AUTO_ELEMENTS collocation elements on, where it pays for itself.
+            :func:`ocp.collocation.transcribe`; compiled once per machine into the cache of
+            :mod:`ocp.jit`): about 6 times less time in function evaluations. "auto"
+            (default) compiles from JIT_AUTO_ELEMENTS collocation elements on, where a
+            first compile pays for itself, and whenever the compiled code is in the cache.
+        solver: "ipopt" (default) or "fatrop" (:mod:`ocp.fatrop`: Radau only, no iteration
+            callback, no dual warm start).
+        refine: a tolerance (μm): mesh refinement driven by re-simulation
+            (:mod:`ocp.refine`) from ``grid``, adding elements where the one-step errors
+            are large until the whole-horizon re-simulated error is within it;
+            stats["refine"] lists the rounds and stats["grid"] holds the final grid
+            (its per-interval element counts).
+        duals: with ``init`` a Solution that carries multipliers, start from them too
+            (a primal-dual warm start, Ipopt's warm-start options).
+        fatrop_options: fatrop's options (``solver="fatrop"``).
 
-    The stats dict holds return_status (Ipopt's), interrupted, hint (one sentence, "" on
-    success), iterations, objective, wall_time_s, build_time_s, nlp_eval_s (s in all of
-    Ipopt's function evaluations), init, init_iterations (the N/2 solve of a cascade),
-    resim_error_ell, resim_error_um, resim_status.
+    The stats dict holds return_status (the solver's), interrupted, hint (one sentence, ""
+    on success), iterations, objective, wall_time_s, cpu_time_s, build_time_s, nlp_eval_s
+    (s in all of the solver's function evaluations), init, init_iterations (all coarse
+    levels of a cascade), cascade, refine, resim_error_ell, resim_error_um, resim_status.
 
-    Ctrl-C or SIGTERM during Ipopt stops it at the next iteration; the Solution then has
-    status "interrupted" and the last iterate (not re-simulated). Ctrl-C during the
-    explicit initial guess raises KeyboardInterrupt as usual; during the re-simulation it
-    is caught and the Solution is returned as interrupted. Bad arguments are a ValueError.
+    Ctrl-C or SIGTERM during Ipopt stops it at the next iteration (fatrop: when it
+    returns); the Solution then has status "interrupted" and the last iterate (not
+    re-simulated). Ctrl-C during the explicit initial guess raises KeyboardInterrupt as
+    usual; during the re-simulation it is caught and the Solution is returned as
+    interrupted. Bad arguments are a ValueError.
     """
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be an ocp.problem.Problem, got {type(problem).__name__}")
     if not isinstance(grid, Grid):
         raise ValueError(f"grid must be an ocp.collocation.Grid, got {type(grid).__name__}")
-    if not isinstance(init, Solution) and not (isinstance(init, str) and init in INIT_KINDS):
-        raise ValueError(f"init must be one of {INIT_KINDS} or a Solution, got {init!r}")
+    if not isinstance(init, Solution) and not (isinstance(init, str) and init in (*INIT_KINDS, INIT_AUTO)):
+        raise ValueError(f"init must be one of {(*INIT_KINDS, INIT_AUTO)} or a Solution, got {init!r}")
     _check_ipopt_options(ipopt)
     if progress is not None and not isinstance(progress, bool) and not callable(progress):
         raise ValueError(f"progress must be None, a bool or a callable, got {progress!r}")
-    if isinstance(jit, str) and jit == "auto":
-        jit = grid.n_elements >= JIT_AUTO_ELEMENTS
-    if not isinstance(jit, (bool, np.bool_)):
+    if not (isinstance(jit, (bool, np.bool_)) or (isinstance(jit, str) and jit == "auto")):
         raise ValueError(f"jit must be a bool or 'auto', got {jit!r}")
-    return _attempt(_build(problem, grid, ipopt, progress, bool(jit)), init)
+    if solver not in SOLVERS:
+        raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+    if solver == "fatrop" and grid.scheme != "radau":
+        raise ValueError(f"solver 'fatrop' needs scheme 'radau' (the stage structure), got {grid.scheme!r}")
+    if not isinstance(fatrop_options, fatrop.FatropOptions):
+        raise ValueError(f"fatrop_options must be an ocp.fatrop.FatropOptions, got {type(fatrop_options).__name__}")
+    if refine is not None and not (isinstance(refine, (int, float, np.integer, np.floating)) and not isinstance(refine, bool)
+                                   and math.isfinite(refine) and refine > 0):
+        raise ValueError(f"refine must be None or a positive tolerance in um, got {refine!r}")
+    if not isinstance(duals, (bool, np.bool_)):
+        raise ValueError(f"duals must be a bool, got {duals!r}")
+    if isinstance(init, str) and init == INIT_AUTO:
+        init = "cascade" if grid.counts is None and grid.N >= cascade.AUTO_N else "rest"
+    if init == "cascade" and grid.counts is not None:
+        raise ValueError("init='cascade' needs a uniform grid (counts=None)")
+    if refine is None:
+        return _attempt(_build(problem, grid, ipopt, progress, jit, solver, fatrop_options), init, bool(duals))
+    return _solve_refined(problem, grid, init, ipopt, progress, jit, solver, fatrop_options, float(refine), bool(duals))
+
+
+def _solve_refined(problem: Problem, grid: Grid, init: str | Solution, ipopt: IpoptOptions, progress: Any,
+                   jit: bool | str, solver: str, fatrop_options: fatrop.FatropOptions, tol_um: float, duals: bool) -> Solution:
+    """``solve(..., refine=tol_um)``: the rounds of :func:`ocp.refine.refine`, the first
+    from ``init``, each next one warm-started from the one before."""
+
+    def solve_round(g: Grid, prev: Solution | None) -> Solution:
+        b = _build(problem, g, ipopt, progress, jit, solver, fatrop_options, resimulate=False)
+        return _attempt(b, init, duals) if prev is None else _attempt(b, prev, duals=True)
+
+    log = (lambda s: print(s, flush=True)) if progress is True else None
+    sol = refinement.refine(grid, tol_um, problem.model, solve_round, stop=lambda s: s.status == INTERRUPTED_STATUS, log=log)
+    rounds = sol.stats["refine"]["rounds"]
+    last = rounds[-1] if rounds else {}
+    if sol.status == INTERRUPTED_STATUS:
+        sol.stats.update(_skipped_resimulation("interrupted"))
+    elif sol.success:
+        err = last.get("resim_error_um", math.nan)
+        if not math.isfinite(err):  # the last round skipped the check: the loop stopped on its budget
+            err = refinement.resimulated_error_um(sol, problem.model)
+            last["resim_error_um"] = err
+        sol.stats.update(_resim_figures(sol, err))
+    else:
+        sol.stats.update(_skipped_resimulation(f"status {sol.status}"))
+    sol.stats["iterations_all_rounds"] = int(sum(r.get("iterations") or 0 for r in rounds))
+    return sol

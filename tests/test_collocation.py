@@ -143,3 +143,91 @@ def test_jit_compile_failure_falls_back(line_problem, monkeypatch, caplog) -> No
         tr = transcribe(line_problem("exact"), Grid(N=2, degree=2, elements=1), jit=True)
     assert tr.element_functions["H"].is_a("SXFunction")
     assert any("compiling failed" in r.getMessage() for r in caplog.records)
+
+
+# ---- non-uniform grids: per-interval element counts ------------------------------------
+def test_counts_grid_reproduces_the_uniform_grid(line_problem) -> None:
+    # Truth: a uniform grid written as counts (with_counts keeps each interval's stretch)
+    # is the same NLP: the same mesh (to rounding of grading^(1/(m-1)), 1e-14 of T) and the
+    # same constraint values and derivatives at any point (second code path: the counts
+    # index map against the uniform one).
+    for elements, grading in ((2, 4.0), (3, 3.0)):
+        g = Grid(N=5, degree=3, elements=elements, grading=grading)
+        gc = g.with_counts((elements,) * g.N)
+        assert gc.counts == (elements,) * 5 and gc.n_elements == g.n_elements
+        np.testing.assert_allclose(gc.mesh(7.0), g.mesh(7.0), rtol=0, atol=1e-14 * 7.0)
+        prob = line_problem("exact")
+        a, b = transcribe(prob, g), transcribe(prob, gc)
+        rng = np.random.default_rng(3)
+        x = rest_guess(a) + 1e-2 * rng.standard_normal(a.layout.n_w)
+        for fa, fb in zip(a.derivatives["jac_g"](x, []), b.derivatives["jac_g"](x, [])):
+            np.testing.assert_allclose(np.asarray(ca.densify(fb)), np.asarray(ca.densify(fa)), rtol=1e-12, atol=1e-12)
+
+
+def test_counts_grid_mesh_and_layout() -> None:
+    g = Grid(N=3, degree=2, elements=1, grading=4.0, counts=(1, 3, 2))
+    mesh = g.mesh(3.0)
+    assert g.n_elements == 6 and mesh.size == 7
+    # control boundaries stay at k T/N; inside an interval the last element is `grading`
+    # times the first (consecutive ratio grading^(1/(c-1)))
+    np.testing.assert_allclose(mesh[[0, 1, 4, 6]], [0.0, 1.0, 2.0, 3.0], atol=1e-15)
+    h = np.diff(mesh)
+    np.testing.assert_allclose(h[3] / h[1], 4.0, rtol=1e-12)
+    np.testing.assert_allclose(h[5] / h[4], 4.0, rtol=1e-12)
+    assert Grid.from_dict(g.to_dict()) == g
+
+
+@pytest.mark.parametrize("counts", [(1, 2), (1, 0, 2), (1, 2.5, 1), (True, 1, 1)])
+def test_counts_grid_rejects_bad_counts(counts) -> None:
+    with pytest.raises(ValueError, match="counts"):
+        Grid(N=3, counts=counts)
+
+
+# ---- the stage order (fatrop) ---------------------------------------------------------
+@pytest.mark.parametrize("mode", ["tube", "exact"])
+def test_stage_order_is_the_same_nlp_permuted(line_problem, paper_params, mode: str) -> None:
+    # Truth: the canonical transcription (second code path). The stage-ordered one holds
+    # the same rows and unknowns in another order, and fatrop's Functions are the full
+    # symmetric Hessian (upper triangle mirrored) and σ∇f + Jᵀλ of the same NLP.
+    kw = {"eps_um": 0.05 * paper_params.length_um} if mode == "tube" else {}
+    prob = line_problem(mode, hmax_mT=200.0, **kw)
+    g = Grid(N=4, degree=3, elements=1, grading=1.0).with_counts((1, 2, 3, 1))
+    a, b = transcribe(prob, g), transcribe(prob, g, order="stage")
+    rng = np.random.default_rng(5)
+    x = rest_guess(a) + 1e-2 * rng.standard_normal(a.layout.n_w)
+    lam = rng.standard_normal(a.lbg.size)
+    xs, lams, pos = b.layout.pack(*a.layout.unpack(x)), b.g_ordered(lam), b.layout.position
+    ga, Ja = a.derivatives["jac_g"](x, [])
+    gb, Jb = b.derivatives["jac_g"](xs, [])
+    np.testing.assert_array_equal(b.g_canonical(np.asarray(gb)), np.asarray(ga).ravel())
+    Jb_can = np.asarray(ca.densify(Jb))[np.argsort(b.row_order)][:, pos]
+    np.testing.assert_array_equal(Jb_can, np.asarray(ca.densify(Ja)))
+    Ha = np.asarray(ca.densify(a.derivatives["hess_lag"](x, [], 0.7, lam)))
+    full = Ha + np.triu(Ha, 1).T
+    grad_L, Hs = b.stage_derivatives["nlp_hess_l"](xs, [], 0.7, lams)
+    np.testing.assert_allclose(np.asarray(ca.densify(Hs))[np.ix_(pos, pos)], full, rtol=1e-13, atol=1e-13)
+    gf = np.asarray(a.derivatives["grad_f"](x, [])[1]).ravel()
+    np.testing.assert_allclose(np.asarray(grad_L).ravel()[pos], 0.7 * gf + np.asarray(ca.densify(Ja)).T @ lam, rtol=1e-11, atol=1e-11)
+    np.testing.assert_array_equal(b.lbx[pos], a.lbx)
+
+
+def test_stage_order_needs_radau(line_problem) -> None:
+    with pytest.raises(ValueError, match="radau"):
+        transcribe(line_problem("exact"), Grid(N=2, degree=2, scheme="legendre"), order="stage")
+
+
+def test_fatrop_reaches_ipopts_optimum(line_problem, paper_params) -> None:
+    # Truth: the same NLP solved by a second solver (Ipopt); both stop at tol 1e-8 on the
+    # same local optimum, so the objectives agree to well within 1e-6 relative.
+    prob = line_problem("penalty")
+    a = solve(prob, Grid(N=10, degree=3, elements=1), init="rest")
+    b = solve(prob, Grid(N=10, degree=3, elements=1), init="rest", solver="fatrop")
+    assert a.success and b.success, (a.status, b.status)
+    assert b.stats["solver"] == "fatrop"
+    assert b.stats["objective"] == pytest.approx(a.stats["objective"], rel=1e-6)
+
+
+def test_element_functions_are_built_once(line_problem) -> None:
+    prob = line_problem("penalty")
+    a, b = transcribe(prob, Grid(N=3)), transcribe(prob, Grid(N=7))
+    assert a.element_functions["H"] is b.element_functions["H"]
