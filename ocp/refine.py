@@ -26,9 +26,10 @@ repeat until the whole-horizon re-simulation stays within the tolerance.
 * Stop: the whole-horizon check passes (verified), a round fails, MAX_ROUNDS rounds, or
   the element cap MAX_ELEMENT_FACTOR × the first grid's.
 
-The one-step checks use CVODES at ONE_STEP_RTOL (they rank intervals; the verdict is the
-whole-horizon re-simulation). This module knows nothing of Ipopt: ``ocp.solver`` hands it
-the functions that solve a round and judge a Solution.
+The one-step checks use CVODES at ONE_STEP_RTOL (they rank intervals); the stopping test
+is the verdict's whole-horizon re-simulation (:mod:`ocp.verdict`). This module knows
+nothing of Ipopt or of the verdict: ``ocp.solver`` hands it the functions that solve a
+round and judge a Solution.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from models.simulate import simulate, simulate_steps
+from models.simulate import simulate_steps
 from models.swimmer import SwimmerModel
 from ocp.collocation import Grid
 from ocp.solution import Solution
@@ -70,12 +71,6 @@ smallest per-interval threshold used (1e-3 ℓ · 32 / N at N ≤ 3000)."""
 MU_INIT: float = 1e-6
 """Ipopt's barrier start on a refinement round (warm-started: 2-4 iterations per round
 on the benchmark, against 30-60 from rest)."""
-RESIM_RTOL: float = 1e-10
-"""CVODES relative tolerance of the whole-horizon check (the product's re-simulation)."""
-RESIM_ATOL: float = 1e-12
-"""CVODES absolute tolerance of the whole-horizon check (ℓ, rad)."""
-SAME_TIME_REL: float = 1e-12
-"""Times closer than this fraction of max(τ, T) are one re-simulation output time."""
 
 SolveRound = Callable[[Grid, "Solution | None"], Solution]
 """(grid, previous round's Solution or None for the first round) → the round's Solution."""
@@ -123,40 +118,23 @@ def refined_counts(counts: np.ndarray, e: np.ndarray, tol_ell: float, degree: in
     return out
 
 
-def resimulated_error_um(sol: Solution, model: SwimmerModel) -> float:
-    """The whole-horizon check: the plan's fields re-simulated with CVODES from its initial
-    state; the largest distance (μm) of the re-simulated tracked point from the plan's at
-    every element boundary and collocation point (inf when the integration fails)."""
-    t = np.asarray(sol.t, dtype=float)
-    tau = np.asarray(sol.collocation["tau"], dtype=float)[1:]
-    inner = (t[:-1, None] + tau[None, :] * np.diff(t)[:, None]).ravel()
-    u = np.sort(np.concatenate([t, inner]), kind="stable")
-    span = max(sol.params.scales.time_s, float(t[-1] - t[0]))
-    u = u[np.concatenate([[True], np.diff(u) > SAME_TIME_REL * span])]
-    k = np.clip(np.searchsorted(t, u, side="right") - 1, 0, len(t) - 2)
-    res = simulate(model, sol.Z[0], u, sol.H[k], frame="body", kind="pwc", rtol=RESIM_RTOL, atol=RESIM_ATOL)
-    if not res.success:
-        return math.inf
-    return float(np.max(np.linalg.norm(res.Z[:, :2] - sol.sample(u)[:, :2], axis=1)))
-
-
 def refine(
     grid: Grid,
     tol_um: float,
     model: SwimmerModel,
     solve_round: SolveRound,
-    check: Callable[[Solution], float] | None = None,
+    check: Callable[[Solution], float],
     stop: Callable[[Solution], bool] = lambda sol: False,
     log: Callable[[str], None] | None = None,
 ) -> Solution:
-    """Refine from ``grid`` until the whole-horizon re-simulated error is at most
-    ``tol_um`` (μm); the last round's Solution with ``stats["refine"]`` (tol_um, verified,
-    reason, every round's figures). ``check(sol)`` is the whole-horizon error in μm
-    (default :func:`resimulated_error_um`); ``stop(sol)`` ends the loop at once (an
-    interrupted round)."""
+    """Refine from ``grid`` until the whole-horizon check passes; the last round's Solution
+    with ``stats["refine"]`` (tol_um, verified, reason, every round's figures).
+    ``check(sol)`` is the whole-horizon figure in μm, passed when at most ``tol_um`` (the
+    solver hands in the verdict, :func:`ocp.verdict.judge`: its largest re-simulated
+    deviation, or more than ``tol_um`` when another of its checks fails); ``stop(sol)``
+    ends the loop at once (an interrupted round)."""
     if not (isinstance(tol_um, (int, float)) and not isinstance(tol_um, bool) and math.isfinite(tol_um) and tol_um > 0):
         raise ValueError(f"refine must be a positive tolerance in um, got {tol_um!r}")
-    check = check or (lambda s: resimulated_error_um(s, model))
     ell = model.params.length_um
     tol_ell = tol_um / ell
     first_elements = grid.n_elements
@@ -222,5 +200,4 @@ __all__ = [
     "one_step_errors",
     "refine",
     "refined_counts",
-    "resimulated_error_um",
 ]

@@ -1,11 +1,16 @@
-"""Solve a :class:`ocp.problem.Problem` with Ipopt on a collocation grid, and check the
-result by re-simulating its fields with CVODES.
+"""Solve a :class:`ocp.problem.Problem` with Ipopt on a collocation grid, and judge the
+result by re-simulating its fields (:mod:`ocp.verdict`).
 
 ``solve`` returns a :class:`ocp.solution.Solution` (method "ocp", piecewise-constant
 fields) whatever Ipopt reports. The solver decides ``status`` and ``success`` once
 (:func:`ipopt_outcome`): success for "Solve_Succeeded" and "Solved_To_Acceptable_Level"
 (``ACCEPTED_STATUSES``); on failure the Solution carries the last iterate, ``status`` is
-Ipopt's return status and ``stats["hint"]`` says what to try (``FAILURE_HINTS``).
+Ipopt's return status and ``stats["hint"]`` says what to try (``FAILURE_HINTS``, with a
+number where a field bound is the likely cause). Then the verdict decides ``verified``:
+success is not enough (see :func:`ocp.verdict.judge`).
+
+A failed warm start can fall back (``fallback=True``): the other starts of INIT_KINDS are
+tried in turn on the same transcription, and ``stats["init"]`` names the start that won.
 
 Ctrl-C (SIGINT) or SIGTERM during Ipopt is honoured at the next iteration: for the
 duration of the Ipopt call (main thread only) the signal is recorded instead of acting
@@ -26,24 +31,20 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from models.simulate import simulate_nd
 from ocp import cascade, fatrop, refine as refinement, warmstart
 from ocp.collocation import Grid, Transcription, element_functions_cached, transcribe
 from ocp.interrupts import stop_signals_deferred
 from ocp.problem import Problem
 from ocp.solution import Solution
+from ocp.verdict import Verdict, judge, with_verdict
 from ocp.warmstart import WarmStart
 
 ACCEPTED_STATUSES: tuple[str, ...] = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 """Ipopt return statuses counted as success."""
 PROGRESS_EVERY: int = 10
 """Ipopt iterations between two progress lines."""
-RESIM_RTOL: float = 1e-10
-"""CVODES relative tolerance of the re-simulation."""
-RESIM_ATOL: float = 1e-12
-"""CVODES absolute tolerance of the re-simulation (ℓ, rad)."""
 INIT_KINDS: tuple[str, ...] = ("rest", "explicit", "cascade")
-"""The named initial guesses."""
+"""The named initial guesses (and the order in which a failed start falls back)."""
 INIT_AUTO: str = "auto"
 """``solve``'s default start: "cascade" from cascade.AUTO_N control intervals on (uniform
 grids), "rest" below."""
@@ -68,7 +69,7 @@ FAILURE_HINTS: Mapping[str, str] = MappingProxyType(
         "Maximum_Iterations_Exceeded": (
             "Ipopt hit its iteration limit; raise --max-iter, or warm-start with --init explicit or cascade"
         ),
-        "Maximum_WallTime_Exceeded": "Ipopt hit its wall-time limit (max_wall_time_s); raise it or use a smaller N",
+        "Maximum_WallTime_Exceeded": "Ipopt hit its wall-time limit; raise --max-wall-time or use a smaller N",
         "Maximum_CpuTime_Exceeded": "Ipopt hit its CPU-time limit; raise it or use a smaller N",
         "Restoration_Failed": (
             "Ipopt could not get back to a feasible point from this iterate; try another --init, "
@@ -95,11 +96,15 @@ FAILURE_HINTS: Mapping[str, str] = MappingProxyType(
 """One sentence per Ipopt failure status: what it usually means here and what to try."""
 GENERIC_HINT: str = "Ipopt did not converge; try another --init, a different N or looser tolerances"
 """Hint for an Ipopt failure status missing from FAILURE_HINTS."""
-NO_RESIM_STATUSES: frozenset[str] = frozenset({"Invalid_Number_Detected", "Diverging_Iterates"})
-"""Ipopt statuses whose last iterate is not worth re-simulating (non-finite or exploding)."""
-SAME_TIME_REL: float = 1e-12
-"""Times closer than this (relative to max(1, T/τ)) are one re-simulation output time
-(a Radau element's last point and the next element's start)."""
+FIELD_BOUND_STATUSES: frozenset[str] = frozenset(
+    {"Infeasible_Problem_Detected", "Restoration_Failed", "Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small"}
+)
+"""Failures for which, when |H| ≤ Hmax is imposed, the hint measures the field the problem needs."""
+NO_FALLBACK_STATUSES: frozenset[str] = frozenset({"Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded"})
+"""Failures after which no other start is tried: the time budget the user gave is spent."""
+HINT_LINEAR_INTERVALS: int = 50
+"""Field intervals of the linearised least-bound estimate in the point-mode hint (the
+controllability study's point-to-point grid, scenarios/controllability.py)."""
 
 
 @dataclass(frozen=True)
@@ -207,6 +212,48 @@ def ipopt_outcome(return_status: str, interrupted: bool = False) -> Outcome:
     )
 
 
+def field_bound_hint(problem: Problem, explicit: Solution | None = None) -> str:
+    """A number to act on when a problem with |H| ≤ Hmax fails ("" without a bound).
+
+    With a path: the largest field exact tracking needs (the explicit method, ``explicit``
+    or computed now); exact tracking lies in every tube, so a bound above it is feasible up
+    to the piecewise-constant discretisation. In point mode from rest at the origin: the
+    least bound for which the linearised swimmer reaches the target (a convex problem,
+    ``ocp.linear.min_peak_field_mT``; valid while the target is small, below ~0.3 μm).
+    """
+    if problem.hmax_mT is None:
+        return ""
+    hmax = problem.hmax_mT
+    if problem.path is not None:
+        try:
+            ex = explicit if explicit is not None else explicit_guess(problem)
+        except ValueError:  # a start the explicit method cannot take (off the path)
+            return ""
+        need = ex.max_field_mT
+        if ex.status != "completed":
+            t_tau = ex.t[-1] / problem.params.scales.time_s
+            return (f"exact tracking of this path stops ({ex.status}) at t = {ex.t[-1]:.4g} s ({t_tau:.3g} tau) with "
+                    f"max|H| = {need:.4g} mT, so it gives no feasible bound; Hmax = {hmax:.4g} mT")
+        if need > hmax:
+            return (f"exact tracking of this path needs max|H| = {need:.4g} mT (explicit method), above Hmax = "
+                    f"{hmax:.4g} mT: with --hmax {math.ceil(need)} the problem has a feasible point")
+        return (f"exact tracking needs only max|H| = {need:.4g} mT, within Hmax = {hmax:.4g} mT: the field bound is "
+                "not the cause; look at delta, eps or the horizon")
+    z0 = problem.initial_state
+    at_rest = np.allclose(z0, problem.params.rest_state(0.0, 0.0, 0.0))
+    if problem.mode != "point" or not at_rest:
+        return ""
+    from ocp import linear
+
+    try:
+        need = linear.min_peak_field_mT(problem.model, problem.target_um, problem.T_s, HINT_LINEAR_INTERVALS)
+    except (ValueError, RuntimeError):
+        return ""
+    side = "above" if need > hmax else "within"
+    return (f"the linearised swimmer needs max|H| >= {need:.4g} mT to reach the target in T (least bound, "
+            f"convex problem), {side} Hmax = {hmax:.4g} mT")
+
+
 def _check_ipopt_options(ipopt: Any) -> None:
     """ValueError naming the field and value of an IpoptOptions field of the wrong kind
     (the value ranges are Ipopt's to check: see :func:`_build_solver`)."""
@@ -256,16 +303,6 @@ def _check_transcribed_path(tr: Transcription) -> None:
             raise ValueError(f"path {name}.position is not finite at {label} point {bad} of the grid: {arr[bad].tolist()}")
     if not math.isfinite(float(tr.field_scale)):
         raise ValueError(f"path {name}: its velocity is not finite on [0, T_s] (field scale {tr.field_scale!r})")
-
-
-def _skipped_resimulation(reason: str) -> dict[str, Any]:
-    return {
-        "resim_error_ell": float("nan"),
-        "resim_error_um": float("nan"),
-        "resim_error_end_ell": float("nan"),
-        "resim_state_error_max": float("nan"),
-        "resim_status": f"skipped: {reason}",
-    }
 
 
 class _Progress(ca.Callback):
@@ -437,8 +474,7 @@ class _Built:
     """One transcription with its solver, reused by every start tried on it.
 
     ``jit_rule`` is the caller's jit request (True, False or "auto"), which the coarse
-    levels of a cascade resolve for their own size; ``resimulate``: re-simulate each
-    result (refinement rounds judge themselves)."""
+    levels of a cascade and the rounds of a refinement resolve for their own size."""
 
     problem: Problem
     grid: Grid
@@ -452,8 +488,6 @@ class _Built:
     solver: str = "ipopt"
     fatrop_options: fatrop.FatropOptions = field(default_factory=fatrop.FatropOptions)
     jit_rule: bool | str = "auto"
-    resimulate: bool = True
-    progress: Any = None
     warm_solvers: dict[float, ca.Function] = field(default_factory=dict)
 
     def solver_for(self, start: np.ndarray | WarmStart) -> ca.Function:
@@ -480,8 +514,7 @@ def _resolve_jit(jit: bool | str, problem: Problem, grid: Grid) -> bool:
 
 
 def _build(problem: Problem, grid: Grid, ipopt: IpoptOptions, progress: Any, jit: bool | str,
-           solver: str = "ipopt", fatrop_options: fatrop.FatropOptions = fatrop.FatropOptions(),
-           resimulate: bool = True) -> _Built:
+           solver: str = "ipopt", fatrop_options: fatrop.FatropOptions = fatrop.FatropOptions()) -> _Built:
     t_build = time.perf_counter()
     use_jit = _resolve_jit(jit, problem, grid)
     tr = transcribe(problem, grid, jit=use_jit, order="stage" if solver == "fatrop" else "canonical")
@@ -497,12 +530,14 @@ def _build(problem: Problem, grid: Grid, ipopt: IpoptOptions, progress: Any, jit
         opts["iteration_callback"] = cb
         nlp_solver = _build_solver(tr, opts, ipopt)
     return _Built(problem, grid, ipopt, use_jit, tr, nlp_solver, cb, time.perf_counter() - t_build,
-                  solver=solver, fatrop_options=fatrop_options, jit_rule=jit, resimulate=resimulate, progress=progress)
+                  solver=solver, fatrop_options=fatrop_options, jit_rule=jit)
 
 
-def _rebuild(built: _Built, grid: Grid, resimulate: bool = False, progress: Any = None) -> _Built:
+def _rebuild(built: _Built, grid: Grid, progress: Any = None) -> _Built:
     """A build of another grid with the same problem, options, solver and jit request."""
-    return _build(built.problem, grid, built.ipopt, progress, built.jit_rule, built.solver, built.fatrop_options, resimulate)
+    b = _build(built.problem, grid, built.ipopt, progress, built.jit_rule, built.solver, built.fatrop_options)
+    b.explicit = built.explicit
+    return b
 
 
 def _warm_start(tr: Transcription, sol: Solution, mu_init: float) -> np.ndarray | WarmStart:
@@ -535,13 +570,14 @@ def initial_guess(built: _Built, init: str | Solution, duals: bool = False) -> t
         return guess_from_solution(tr, guess), info
 
     def solve_level(grid: Grid, prev: Solution | None) -> Solution:
-        b = _rebuild(built, grid, resimulate=False)
+        b = _rebuild(built, grid)
         if prev is None:
-            return _attempt(b, "rest")
-        return _run_solver(b, _warm_start(b.tr, prev, cascade.MU_INIT), {"init": f"cascade level N={prev.stats['grid']['N']}"}, 0.0)
+            return _solve_unjudged(b, ["rest"])
+        start = _warm_start(b.tr, prev, cascade.MU_INIT)
+        return _run_solver(b, start, {"init": f"cascade level N={prev.stats['grid']['N']}"}, 0.0)
 
     coarse, levels = cascade.coarse_levels(built.grid, solve_level, lambda s: s.status == INTERRUPTED_STATUS)
-    if coarse is None:  # N at or below the coarsest level: a rest start
+    if coarse is None:  # N = 1: nothing coarser, a rest start
         return rest_guess(tr), info
     if coarse.status == INTERRUPTED_STATUS:  # what exists is the coarse iterate
         coarse.stats["interrupted_in"] = f"cascade: the N = {coarse.stats['grid']['N']} solve"
@@ -555,8 +591,8 @@ def initial_guess(built: _Built, init: str | Solution, duals: bool = False) -> t
 
 
 def _run_solver(built: _Built, start: np.ndarray | WarmStart, info: dict[str, Any], init_time: float) -> Solution:
-    """One solver run from ``start``: the Solution with the status and success decided once,
-    and its multipliers (as densities, for the next warm start)."""
+    """One solver run from ``start``: the Solution with the status and success decided once
+    (not judged), and its multipliers (as densities, for the next warm start)."""
     tr = built.tr
     args: dict[str, Any] = {"lbx": tr.lbx, "ubx": tr.ubx, "lbg": tr.lbg, "ubg": tr.ubg}
     if isinstance(start, WarmStart):
@@ -579,20 +615,7 @@ def _run_solver(built: _Built, start: np.ndarray | WarmStart, info: dict[str, An
         status = fatrop.status_of(st, built.fatrop_options)
     else:
         status = str(st.get("return_status", "unknown"))
-    interrupted = bool(stop_requests)
-    if interrupted:
-        resim = _skipped_resimulation("interrupted")
-    elif not built.resimulate:
-        resim = _skipped_resimulation("not asked for")
-    elif status in NO_RESIM_STATUSES or not np.all(np.isfinite(x_opt)):
-        resim = _skipped_resimulation(f"Ipopt status {status}")
-    else:
-        try:
-            resim = resimulate(tr, x_opt)
-        except KeyboardInterrupt:
-            interrupted = True
-            resim = _skipped_resimulation("interrupted")
-    outcome = ipopt_outcome(status, interrupted)
+    outcome = ipopt_outcome(status, bool(stop_requests))
     stats: dict[str, Any] = {
         "iterations": int(st.get("iter_count", -1)),
         "objective": float(result["f"]),
@@ -612,7 +635,6 @@ def _run_solver(built: _Built, start: np.ndarray | WarmStart, info: dict[str, An
         "interrupted": outcome.interrupted,
         "hint": outcome.hint,
         **info,
-        **resim,
     }
     sol = tr.solution_from(x_opt, stats, status=outcome.status, success=outcome.success)
     lam_g = np.asarray(result["lam_g"], dtype=float).ravel()
@@ -638,41 +660,31 @@ def _attempt(built: _Built, init: str | Solution, duals: bool = False) -> Soluti
     return sol
 
 
-# ---- re-simulation ----------------------------------------------------------------------
-def resimulate(tr: Transcription, x_opt: np.ndarray) -> dict[str, Any]:
-    """Re-simulate the optimal piecewise-constant fields with CVODES (tight tolerances).
-
-    Returns the max over mesh and collocation times of |p_resim − p_colloc| (ℓ and μm),
-    the max state deviation, and the integrator's status.
-    """
-    lay = tr.layout
-    Xm, Xc, _ = lay.unpack(x_opt)
-    H = tr.fields(x_opt)[tr.control_of_element]  # per element
-    # all distinct times: element starts, collocation points, final time
-    t_all = np.concatenate([tr.mesh, tr.t_colloc])
-    Z_all = np.concatenate([Xm, Xc])
-    order = np.argsort(t_all, kind="stable")
-    t_all, Z_all = t_all[order], Z_all[order]
-    keep = np.concatenate([[True], np.diff(t_all) > SAME_TIME_REL * max(1.0, tr.problem.T_nd)])
-    t_all, Z_all = t_all[keep], Z_all[keep]
-    elem = np.clip(np.searchsorted(tr.mesh, t_all[:-1], side="right") - 1, 0, lay.Ne - 1)
-    res = simulate_nd(tr.problem.model, Xm[0], t_all, H[elem], frame="body", kind="pwc", rtol=RESIM_RTOL, atol=RESIM_ATOL)
-    dev = res.Z - Z_all
-    pos = np.linalg.norm(dev[:, :2], axis=1)
-    err = float(np.nanmax(pos)) if res.success else float("inf")
-    return {
-        "resim_error_ell": err,
-        "resim_error_um": err * tr.problem.params.scales.length_um,
-        "resim_error_end_ell": float(pos[-1]) if res.success else float("inf"),
-        "resim_state_error_max": float(np.nanmax(np.abs(dev))) if res.success else float("inf"),
-        "resim_status": res.status,
-    }
+def _solve_unjudged(built: _Built, starts: list[str | Solution], duals: bool = False) -> Solution:
+    """Try ``starts`` in turn until one succeeds (or a stop is requested, or a time limit is
+    hit: NO_FALLBACK_STATUSES); the winner, or the first start's failure, with every attempt
+    recorded when there was more than one."""
+    attempts: list[dict[str, Any]] = []
+    first: Solution | None = None
+    sol: Solution | None = None
+    for init in starts:
+        sol = _attempt(built, init, duals)
+        first = sol if first is None else first
+        attempts.append({k: sol.stats.get(k) for k in ("init", "iterations", "wall_time_s")} | {"status": sol.status})
+        if sol.success or sol.status == INTERRUPTED_STATUS or sol.status in NO_FALLBACK_STATUSES:
+            break
+    assert sol is not None and first is not None
+    out = sol if (sol.success or sol.status == INTERRUPTED_STATUS) else first
+    if len(attempts) > 1:
+        out.stats["attempts"] = attempts
+        out.stats["init_requested"] = attempts[0]["init"]
+    return out
 
 
-def _resim_figures(sol: Solution, err_um: float) -> dict[str, Any]:
-    """The re-simulation entries of stats from a whole-horizon check (μm)."""
-    ell = sol.params.length_um
-    return {"resim_error_um": err_um, "resim_error_ell": err_um / ell, "resim_status": "completed" if math.isfinite(err_um) else "integrator_failed"}
+def _fallback_starts(problem: Problem, init: str | Solution) -> list[str | Solution]:
+    """``init`` first, then every other start of INIT_KINDS that applies."""
+    others = [k for k in INIT_KINDS if k != init and not (k == "explicit" and problem.path is None)]
+    return [init, *others]
 
 
 # ---- solve ------------------------------------------------------------------------------
@@ -684,52 +696,63 @@ def solve(
     progress: bool | Callable[[dict[str, float]], None] | None = None,
     *,
     jit: bool | str = "auto",
+    fallback: bool = False,
+    verdict: bool = True,
+    explicit: Solution | None = None,
     solver: str = "ipopt",
     refine: float | None = None,
     duals: bool = False,
     fatrop_options: fatrop.FatropOptions = fatrop.FatropOptions(),
 ) -> Solution:
-    """Transcribe, solve, re-simulate; a :class:`Solution` in physical units.
+    """Transcribe, solve, judge by re-simulation; a :class:`Solution` in physical units.
 
     Args:
         problem: what to solve.
         grid: the collocation grid (with ``refine``: the first round's).
-        init: "auto" (default: "cascade" from cascade.AUTO_N control intervals on, else
-            "rest"), "rest" (every state Z0, H = 0), "explicit" (the explicit method's
-            solution, continued after it stops), "cascade" (the multi-level cascade of
-            :mod:`ocp.cascade`: halving down to a coarse grid solved from rest, then
-            doubling up, each level warm-started primal and dual; stats["cascade"] lists
-            the levels), or a Solution to resample.
+        init: "auto" (default: "cascade" from cascade.AUTO_N control intervals on, on a
+            uniform grid, else "rest"), "rest" (every state Z0, H = 0), "explicit" (the
+            explicit method's solution, continued after it stops), "cascade" (the
+            multi-level cascade of :mod:`ocp.cascade`: halving down to a coarse grid solved
+            from rest, then doubling up, each level warm-started primal and dual;
+            stats["cascade"] lists every level), or a Solution to resample.
         ipopt: Ipopt options.
         progress: None/False (quiet), True (print a line every PROGRESS_EVERY iterations)
             or a callable receiving a dict (iteration, objective, constraint_violation,
-            elapsed_s) as often (Ipopt only).
+            elapsed_s) as often (Ipopt only: fatrop calls no iteration callback).
         jit: compile the element Functions with the system C compiler (see
             :func:`ocp.collocation.transcribe`; compiled once per machine into the cache of
             :mod:`ocp.jit`): about 6 times less time in function evaluations. "auto"
             (default) compiles from JIT_AUTO_ELEMENTS collocation elements on, where a
             first compile pays for itself, and whenever the compiled code is in the cache.
+        fallback: when the solve from ``init`` fails, try the other starts of INIT_KINDS
+            (in that order) before reporting the failure (not after a time limit);
+            stats["attempts"] lists them.
+        verdict: judge the result (:func:`ocp.verdict.judge`: re-simulation, tube or
+            target, open-loop growth); without it ``verified`` stays False.
+        explicit: the explicit method's Solution on this problem, if already computed (with
+            the caller's stopping rules): the "explicit" start and the field-bound hint use
+            it instead of running the method again.
         solver: "ipopt" (default) or "fatrop" (:mod:`ocp.fatrop`: Radau only, no iteration
             callback, no dual warm start).
         refine: a tolerance (μm): mesh refinement driven by re-simulation
             (:mod:`ocp.refine`) from ``grid``, adding elements where the one-step errors
-            are large until the whole-horizon re-simulated error is within it;
-            stats["refine"] lists the rounds and stats["grid"] holds the final grid
-            (its per-interval element counts).
+            are large until the verdict at this tolerance passes; stats["refine"] lists the
+            rounds and stats["grid"] holds the final grid (its per-interval element counts).
         duals: with ``init`` a Solution that carries multipliers, start from them too
-            (a primal-dual warm start, Ipopt's warm-start options).
+            (a primal-dual warm start with Ipopt's warm-start options).
         fatrop_options: fatrop's options (``solver="fatrop"``).
 
     The stats dict holds return_status (the solver's), interrupted, hint (one sentence, ""
     on success), iterations, objective, wall_time_s, cpu_time_s, build_time_s, nlp_eval_s
-    (s in all of the solver's function evaluations), init, init_iterations (all coarse
-    levels of a cascade), cascade, refine, resim_error_ell, resim_error_um, resim_status.
+    (s in all of the solver's function evaluations), init (the start that produced the
+    Solution), init_iterations (all coarse levels of a cascade), cascade, refine, and the
+    verdict's figures (resim_error_um, resim_error_ell, open_loop_growth, …).
 
     Ctrl-C or SIGTERM during Ipopt stops it at the next iteration (fatrop: when it
-    returns); the Solution then has status "interrupted" and the last iterate (not
-    re-simulated). Ctrl-C during the explicit initial guess raises KeyboardInterrupt as
-    usual; during the re-simulation it is caught and the Solution is returned as
-    interrupted. Bad arguments are a ValueError.
+    returns); the Solution then has status "interrupted", the last iterate and the verdict
+    "solver failed: interrupted". Ctrl-C during the explicit initial guess raises
+    KeyboardInterrupt as usual; during the verdict it is caught and the Solution is
+    returned as interrupted. Bad arguments are a ValueError.
     """
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be an ocp.problem.Problem, got {type(problem).__name__}")
@@ -742,6 +765,8 @@ def solve(
         raise ValueError(f"progress must be None, a bool or a callable, got {progress!r}")
     if not (isinstance(jit, (bool, np.bool_)) or (isinstance(jit, str) and jit == "auto")):
         raise ValueError(f"jit must be a bool or 'auto', got {jit!r}")
+    if explicit is not None and not isinstance(explicit, Solution):
+        raise ValueError(f"explicit must be a Solution or None, got {type(explicit).__name__}")
     if solver not in SOLVERS:
         raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
     if solver == "fatrop" and grid.scheme != "radau":
@@ -755,35 +780,55 @@ def solve(
         raise ValueError(f"duals must be a bool, got {duals!r}")
     if isinstance(init, str) and init == INIT_AUTO:
         init = "cascade" if grid.counts is None and grid.N >= cascade.AUTO_N else "rest"
-    if init == "cascade" and grid.counts is not None:
+    if isinstance(init, str) and init == "cascade" and grid.counts is not None:
         raise ValueError("init='cascade' needs a uniform grid (counts=None)")
+    starts = _fallback_starts(problem, init) if fallback else [init]
+    last_verdict: Verdict | None = None
     if refine is None:
-        return _attempt(_build(problem, grid, ipopt, progress, jit, solver, fatrop_options), init, bool(duals))
-    return _solve_refined(problem, grid, init, ipopt, progress, jit, solver, fatrop_options, float(refine), bool(duals))
+        built = _build(problem, grid, ipopt, progress, jit, solver, fatrop_options)
+        built.explicit = explicit
+        sol = _solve_unjudged(built, starts, bool(duals))
+    else:
+        sol, last_verdict = _solve_refined(problem, grid, starts, ipopt, progress, jit, solver, fatrop_options,
+                                           float(refine), bool(duals), explicit)
+    if not sol.success and sol.status != INTERRUPTED_STATUS and sol.stats.get("return_status") in FIELD_BOUND_STATUSES:
+        number = field_bound_hint(problem, explicit)
+        if number:
+            sol.stats["hint"] = f"{sol.stats['hint']}; {number}"
+    if not verdict:
+        return sol
+    try:
+        if last_verdict is None or last_verdict.tol_um != problem.resim_tolerance_um:
+            last_verdict = judge(sol, problem)
+        return with_verdict(sol, last_verdict)
+    except KeyboardInterrupt:  # during the verdict: the run stops, the iterate is not judged
+        stats = {**sol.stats, "interrupted": True, "hint": INTERRUPTED_HINT, "resim_status": "skipped: interrupted"}
+        return replace(sol, status=INTERRUPTED_STATUS, success=False, stats=stats)
 
 
-def _solve_refined(problem: Problem, grid: Grid, init: str | Solution, ipopt: IpoptOptions, progress: Any,
-                   jit: bool | str, solver: str, fatrop_options: fatrop.FatropOptions, tol_um: float, duals: bool) -> Solution:
+def _solve_refined(problem: Problem, grid: Grid, starts: list[str | Solution], ipopt: IpoptOptions, progress: Any,
+                   jit: bool | str, solver: str, fatrop_options: fatrop.FatropOptions, tol_um: float, duals: bool,
+                   explicit: Solution | None) -> tuple[Solution, Verdict | None]:
     """``solve(..., refine=tol_um)``: the rounds of :func:`ocp.refine.refine`, the first
-    from ``init``, each next one warm-started from the one before."""
+    from ``starts``, each next one warm-started primal and dual from the one before, each
+    checked by the verdict at ``tol_um``; the last round and its verdict (None when it was
+    not judged)."""
+    verdicts: list[Verdict] = []
 
     def solve_round(g: Grid, prev: Solution | None) -> Solution:
-        b = _build(problem, g, ipopt, progress, jit, solver, fatrop_options, resimulate=False)
-        return _attempt(b, init, duals) if prev is None else _attempt(b, prev, duals=True)
+        b = _build(problem, g, ipopt, progress, jit, solver, fatrop_options)
+        b.explicit = explicit
+        return _solve_unjudged(b, starts, duals) if prev is None else _attempt(b, prev, duals=True)
+
+    def check(s: Solution) -> float:
+        v = judge(s, problem, tol_um=tol_um)
+        verdicts.append(v)
+        return v.max_deviation_um if v.verified else max(v.max_deviation_um, math.nextafter(tol_um, math.inf))
 
     log = (lambda s: print(s, flush=True)) if progress is True else None
-    sol = refinement.refine(grid, tol_um, problem.model, solve_round, stop=lambda s: s.status == INTERRUPTED_STATUS, log=log)
+    sol = refinement.refine(grid, tol_um, problem.model, solve_round, check,
+                            stop=lambda s: s.status == INTERRUPTED_STATUS, log=log)
     rounds = sol.stats["refine"]["rounds"]
-    last = rounds[-1] if rounds else {}
-    if sol.status == INTERRUPTED_STATUS:
-        sol.stats.update(_skipped_resimulation("interrupted"))
-    elif sol.success:
-        err = last.get("resim_error_um", math.nan)
-        if not math.isfinite(err):  # the last round skipped the check: the loop stopped on its budget
-            err = refinement.resimulated_error_um(sol, problem.model)
-            last["resim_error_um"] = err
-        sol.stats.update(_resim_figures(sol, err))
-    else:
-        sol.stats.update(_skipped_resimulation(f"status {sol.status}"))
     sol.stats["iterations_all_rounds"] = int(sum(r.get("iterations") or 0 for r in rounds))
-    return sol
+    judged_last = bool(rounds) and math.isfinite(rounds[-1].get("resim_error_um", math.nan))
+    return sol, (verdicts[-1] if judged_last and verdicts else None)
