@@ -493,7 +493,8 @@ class _ElementConstraints:
     """One element's constraints as SX Functions of v = [X_start, X_1..X_d, X_end, U] and
     q = [h, p_ref at the d points], with the sparsity of their derivatives."""
 
-    functions: dict[str, ca.Function]  # ELEMENT_NAMES (interpreted SX Functions)
+    functions: dict[str, ca.Function]  # elem_c, elem_J, elem_H (interpreted SX Functions)
+    symbols: tuple[ca.SX, ca.SX, ca.SX, ca.SX]  # v, q, λ and the element Jacobian (for elem_JTlam)
     J_triplets: tuple[np.ndarray, np.ndarray]
     H_triplets: tuple[np.ndarray, np.ndarray]
     nv: int
@@ -553,16 +554,26 @@ def _element_constraints(key: _SwimmerKey, degree: int, scheme: str, tube: bool,
         "elem_c": ca.Function("elem_c", [v, q], [ca.cse(c_e)]),
         "elem_J": ca.Function("elem_J", [v, q], [ca.cse(ca.vertcat(*J_e.nonzeros()))]),
         "elem_H": ca.Function("elem_H", [v, q, lam_e], [ca.cse(ca.vertcat(*H_e.nonzeros()))]),
-        "elem_JTlam": ca.Function("elem_JTlam", [v, q, lam_e], [ca.cse(ca.mtimes(J_e.T, lam_e))]),
     }
-    return _ElementConstraints(funs, _triplets(J_e.sparsity()), _triplets(H_e.sparsity()), nv, nq, nc, n_dyn, len(D_args))
+    return _ElementConstraints(funs, (v, q, lam_e, J_e), _triplets(J_e.sparsity()), _triplets(H_e.sparsity()),
+                               nv, nq, nc, n_dyn, len(D_args))
+
+
+@functools.lru_cache(maxsize=ELEMENT_CACHE_SIZE)
+def _element_function(key: _SwimmerKey, degree: int, scheme: str, tube: bool, fs: float, name: str) -> ca.Function:
+    """One element Function by name: those of :func:`_element_constraints`, and elem_JTlam
+    (Jᵀλ, only the stage order needs it), built on first use."""
+    el = _element_constraints(key, degree, scheme, tube, fs)
+    if name in el.functions:
+        return el.functions[name]
+    v, q, lam_e, J_e = el.symbols
+    return ca.Function("elem_JTlam", [v, q, lam_e], [ca.cse(ca.mtimes(J_e.T, lam_e))])
 
 
 @functools.lru_cache(maxsize=ELEMENT_CACHE_SIZE)
 def _element_sources(key: _SwimmerKey, degree: int, scheme: str, tube: bool, fs: float, names: tuple[str, ...]) -> tuple[tuple[str, str], ...]:
     """The C sources of the named element Functions (memoised with them)."""
-    funs = _element_constraints(key, degree, scheme, tube, fs).functions
-    return tuple((n, jitcache.c_source(funs[n])) for n in names)
+    return tuple((n, jitcache.c_source(_element_function(key, degree, scheme, tube, fs, n))) for n in names)
 
 
 @functools.lru_cache(maxsize=ELEMENT_CACHE_SIZE)
@@ -571,6 +582,13 @@ def _element_compiled(key: _SwimmerKey, degree: int, scheme: str, tube: bool, fs
     """The named element Functions compiled (on-disk cache of :mod:`ocp.jit`), memoised per
     process; a failure is memoised too (not retried in the same process)."""
     return jitcache.compile_functions(dict(_element_sources(key, degree, scheme, tube, fs, names)), compiler, flags)
+
+
+def clear_element_cache() -> None:
+    """Forget the element Functions built (and loaded) in this process: the next
+    transcription builds them as a fresh process would (benchmarks measure both)."""
+    for f in (_element_constraints, _element_function, _element_sources, _element_compiled):
+        f.cache_clear()
 
 
 def element_functions_cached(problem: Problem, grid: Grid, names: tuple[str, ...] = ELEMENT_NAMES[:3]) -> bool:
@@ -588,7 +606,7 @@ def _element_functions(problem: Problem, grid: Grid, fs: float, use_jit: bool, n
     key = _SwimmerKey(problem.params, problem.model)
     tube = problem.mode == "tube"
     el = _element_constraints(key, grid.degree, grid.scheme, tube, fs)
-    funs = {n: el.functions[n] for n in names}
+    funs = {n: _element_function(key, grid.degree, grid.scheme, tube, fs, n) for n in names}
     if use_jit:
         res = _element_compiled(key, grid.degree, grid.scheme, tube, fs, names, JIT_COMPILER, JIT_FLAGS)
         if res.functions is None:
