@@ -74,9 +74,11 @@ def level_record(sol: Solution, cpu_s: float, wall_s: float) -> dict[str, Any]:
 
 def coarse_levels(grid: Grid, solve_level: SolveLevel, interrupted: Callable[[Solution], bool]) -> tuple[Solution | None, list[dict[str, Any]]]:
     """Solve every level below ``grid.N`` (the first from rest, each next from the one
-    before); the last of them (None when there is no coarser level) and every level's
-    record. Stops at an interrupted level (``interrupted(sol)``), which is then returned.
-    A failed level passes its last iterate on, as the start of the next."""
+    before); the last of them (None when there is no coarser level, or when the last one
+    failed) and every level's record. Stops at an interrupted level (``interrupted(sol)``),
+    which is then returned. After a failed level the next one starts from rest again (a
+    failed iterate is no start: on the complex scenario at N = 20 the tube cannot be
+    followed and the level ends infeasible)."""
     Ns = levels(grid.N)[:-1]
     records: list[dict[str, Any]] = []
     prev: Solution | None = None
@@ -84,9 +86,9 @@ def coarse_levels(grid: Grid, solve_level: SolveLevel, interrupted: Callable[[So
         c0, w0 = time.process_time(), time.perf_counter()
         sol = solve_level(grid.uniform(n), prev)
         records.append(level_record(sol, time.process_time() - c0, time.perf_counter() - w0))
-        prev = sol
         if interrupted(sol):
-            break
+            return sol, records
+        prev = sol if sol.success else None
     return prev, records
 
 

@@ -577,7 +577,11 @@ def initial_guess(built: _Built, init: str | Solution, duals: bool = False) -> t
         return _run_solver(b, start, {"init": f"cascade level N={prev.stats['grid']['N']}"}, 0.0)
 
     coarse, levels = cascade.coarse_levels(built.grid, solve_level, lambda s: s.status == INTERRUPTED_STATUS)
-    if coarse is None:  # N = 1: nothing coarser, a rest start
+    if coarse is None:  # nothing coarser (N = 1), or the last coarse level failed: a rest start
+        if levels:
+            info["cascade"] = levels
+            info["init_iterations"] = int(sum(lv["iterations"] or 0 for lv in levels))
+            info["init_status"] = levels[-1]["status"]
         return rest_guess(tr), info
     if coarse.status == INTERRUPTED_STATUS:  # what exists is the coarse iterate
         coarse.stats["interrupted_in"] = f"cascade: the N = {coarse.stats['grid']['N']} solve"
