@@ -24,7 +24,7 @@ EXIT_INTERRUPTED = 130
 DEFAULT_OUT = FsPath("results")
 OVERRIDE_KEYS: tuple[str, ...] = (
     "N", "degree", "scheme", "elements", "mode", "eps_um", "weight", "delta", "hmax_mT", "init", "max_iter",
-    "max_wall_time_s", "resim_tol_um",
+    "max_wall_time_s", "resim_tol_um", "refine", "solver",
 )
 """Options of ``solve`` that override a scenario's optimal-control settings."""
 
@@ -77,7 +77,7 @@ def _check_out(out: FsPath) -> None:
 def build_parser() -> argparse.ArgumentParser:
     from ocp.collocation import SCHEMES
     from ocp.problem import MODES
-    from ocp.solver import INIT_KINDS
+    from ocp.solver import INIT_AUTO, INIT_KINDS, SOLVERS
 
     out = _Parser(add_help=False)
     out.add_argument("--out", type=FsPath, default=DEFAULT_OUT, help="results folder (default: results)")
@@ -106,11 +106,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--weight", type=_float, help="penalty weight w (nondimensional)")
     s.add_argument("--delta", type=_float, help="lower bound on D (units D0)")
     s.add_argument("--hmax", type=_float, dest="hmax_mT", help="bound on |H| (mT)")
-    s.add_argument("--init", choices=INIT_KINDS, help="initial guess (a failed start falls back to the others)")
+    s.add_argument("--init", choices=(*INIT_KINDS, INIT_AUTO), help="initial guess (a failed start falls back to the others; default: the scenario's, "
+                        "'auto' = cascade from 400 control intervals on, else explicit)")
     s.add_argument("--max-iter", type=_positive_int, dest="max_iter", help="Ipopt iteration limit")
     s.add_argument("--max-wall-time", type=_float, dest="max_wall_time_s", help="Ipopt wall-time limit (s)")
     s.add_argument("--resim-tol", type=_float, dest="resim_tol_um",
                    help="verdict tolerance (um): how far the re-simulation may leave the plan (default 1e-3 l)")
+    s.add_argument("--refine", action=argparse.BooleanOptionalAction, default=None,
+                   help="mesh refinement by re-simulation from the grid until the plan re-simulates within the "
+                        "verdict tolerance (--resim-tol); default on, --no-refine solves on the grid as given")
+    s.add_argument("--solver", choices=SOLVERS, help="NLP solver (default ipopt)")
     s.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
 
     c = sub.add_parser(

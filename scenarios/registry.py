@@ -24,7 +24,7 @@ README's "Scenario files" section describes it for users. Example::
 
     [ocp]                         # ocp.problem.Problem fields (mode, eps_um, resim_tol_um, …),
     mode = "tube"                 # grid fields (N, degree, scheme, elements, grading),
-    eps_um = 0.5                  # plus init, max_iter and max_wall_time_s
+    eps_um = 0.5                  # plus init, max_iter, max_wall_time_s, refine, solver
     N = 100
 
     [compare]
@@ -48,19 +48,20 @@ from typing import Any
 
 from models.params import SwimmerParams
 from models.swimmer import SwimmerModel
+from ocp import cascade
 from ocp.collocation import Grid
 from ocp.explicit import START_TOLERANCE_ELL, ExplicitOptions, track
 from ocp.paths import Path, path_from_dict
 from ocp.problem import Problem
 from ocp.solution import Solution
-from ocp.solver import INIT_KINDS, IpoptOptions
+from ocp.solver import INIT_AUTO, INIT_KINDS, SOLVERS, IpoptOptions
 
 SCENARIO_LEVEL_KEYS: frozenset[str] = frozenset({"params", "path", "T_s", "theta0_rad", "Z0"})
 """Problem fields a scenario sets once for all its runs (swimmer, path, horizon, start)."""
 PROBLEM_KEYS: frozenset[str] = frozenset({f.name for f in fields(Problem) if f.init} - SCENARIO_LEVEL_KEYS)
 """Problem fields an [ocp] table (or the command line) may set."""
 GRID_KEYS: frozenset[str] = frozenset({f.name for f in fields(Grid)})
-RUN_KEYS: frozenset[str] = frozenset({"init", "max_iter", "max_wall_time_s"})
+RUN_KEYS: frozenset[str] = frozenset({"init", "max_iter", "max_wall_time_s", "refine", "solver"})
 TOP_KEYS: frozenset[str] = frozenset(
     {"description", "T_s", "theta0_rad", "Z0", "swimmer", "path", "explicit", "ocp", "compare", "regression"}
 )
@@ -72,13 +73,28 @@ class ScenarioError(ValueError):
 
 @dataclass(frozen=True)
 class OcpSettings:
-    """The optimal-control part of a scenario (physical units, as in :class:`Problem`)."""
+    """The optimal-control part of a scenario (physical units, as in :class:`Problem`).
+
+    ``init`` "auto" (the default) is resolved by :meth:`start`; ``refine`` (on by default
+    for scenario runs): mesh refinement by re-simulation from ``grid`` to the verdict's
+    tolerance (``solve(..., refine=...)``); ``solver``: "ipopt" or "fatrop"."""
 
     problem: dict[str, Any] = field(default_factory=dict)
     grid: Grid = Grid()
-    init: str = "explicit"
+    init: str = INIT_AUTO
     max_iter: int = IpoptOptions().max_iter
     max_wall_time_s: float = IpoptOptions().max_wall_time_s
+    refine: bool = True
+    solver: str = "ipopt"
+
+    def start(self) -> str:
+        """The initial guess a scenario run solves from: ``init``, with "auto" resolved to
+        "cascade" from cascade.AUTO_N control intervals on (a uniform grid: there the
+        cascade is faster than a single solve, see the README), else to "explicit" (a
+        scenario has a path to track)."""
+        if self.init != INIT_AUTO:
+            return self.init
+        return "cascade" if self.grid.counts is None and self.grid.N >= cascade.AUTO_N else "explicit"
 
     def with_overrides(self, **kw: Any) -> "OcpSettings":
         """A copy with command-line style overrides (None means: keep)."""
@@ -98,8 +114,12 @@ class OcpSettings:
                 raise ScenarioError(f"unknown optimal-control setting {key!r}")
         if grid_kw:
             out = replace(out, grid=replace(out.grid, **grid_kw))
-        if not isinstance(out.init, str) or out.init not in INIT_KINDS:
-            raise ScenarioError(f"init must be one of {INIT_KINDS}, got {out.init!r}")
+        if not isinstance(out.init, str) or out.init not in (*INIT_KINDS, INIT_AUTO):
+            raise ScenarioError(f"init must be one of {(*INIT_KINDS, INIT_AUTO)}, got {out.init!r}")
+        if not isinstance(out.refine, bool):
+            raise ScenarioError(f"refine must be true or false, got {out.refine!r}")
+        if out.solver not in SOLVERS:
+            raise ScenarioError(f"solver must be one of {SOLVERS}, got {out.solver!r}")
         if isinstance(out.max_iter, bool) or not isinstance(out.max_iter, int) or out.max_iter < 1:
             raise ScenarioError(f"max_iter must be a positive integer, got {out.max_iter!r}")
         wall = out.max_wall_time_s
@@ -163,6 +183,8 @@ class Scenario:
                 "init": self.ocp.init,
                 "max_iter": self.ocp.max_iter,
                 "max_wall_time_s": self.ocp.max_wall_time_s,
+                "refine": self.ocp.refine,
+                "solver": self.ocp.solver,
             },
         }
 

@@ -10,6 +10,7 @@ writes them; it prints old and new values side by side.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path as FsPath
 from typing import Any
 
@@ -27,10 +28,11 @@ different BLAS/MUMPS build but catches any change of the model or the transcript
 
 
 def pinned_settings(sc: Scenario) -> dict[str, OcpSettings]:
-    """The modes pinned for ``sc``: its own mode, on its regression grid."""
+    """The modes pinned for ``sc``: its own mode, on its regression grid as it is (no mesh
+    refinement: the values pin the transcription and the solver on a fixed grid)."""
     base = sc.regression if sc.regression is not None else sc.ocp
     mode = base.problem.get("mode", "penalty")
-    return {mode: base}
+    return {mode: replace(base, refine=False)}
 
 
 def compute(sc: Scenario) -> tuple[dict[str, Any], dict[str, Solution]]:
@@ -39,7 +41,7 @@ def compute(sc: Scenario) -> tuple[dict[str, Any], dict[str, Solution]]:
     sols: dict[str, Solution] = {}
     model = build_model(sc.params)
     for mode, settings in pinned_settings(sc).items():
-        init: Any = settings.init
+        init: Any = settings.start()
         problem = sc.problem(settings, model=model)
         if init == "explicit":
             init = sc.explicit_solution(model)

@@ -190,10 +190,13 @@ def solve_scenario(
         g = settings.grid
         log(
             f"[{sc.name}] optimal control: mode {problem.mode}, N = {g.N}, {g.scheme} degree {g.degree}, "
-            f"{g.elements} elements/interval, init {settings.init} ..."
+            f"{g.elements} elements/interval, init {settings.start()}"
+            + (f", mesh refinement to {problem.resim_tolerance_um:.3g} um" if settings.refine else "") + " ..."
         )
         step = "optimal control"
-        oc = solve(problem, g, init=settings.init, ipopt=sc.ipopt(settings), progress=progress, fallback=True, explicit=ex)
+        refine_um = problem.resim_tolerance_um if settings.refine else None
+        oc = solve(problem, g, init=settings.start(), ipopt=sc.ipopt(settings), progress=progress, fallback=True, explicit=ex,
+                   refine=refine_um, solver=settings.solver)
         sols["ocp"] = result.ocp = oc
         summary["methods"]["ocp"] = oc.summary()
         summary["files"]["ocp"] = _save_method(stage.dir, "ocp", oc)
@@ -210,6 +213,10 @@ def solve_scenario(
                 f"{oc.stats.get('wall_time_s', float('nan')):.3g} s; objective {oc.stats.get('objective', float('nan')):.6g}, "
                 f"energy {oc.energy_mT2_s:.4g} mT^2 s"
             )
+            if "refine" in oc.stats:
+                rf = oc.stats["refine"]
+                log(f"[{sc.name}] mesh refinement: {len(rf['rounds']) - 1} rounds, {oc.stats['grid']['n_elements']} elements "
+                    f"(from {g.n_elements}); {rf['reason']}")
             _log_verdict(log, sc.name, "ocp", oc)
         step = "figures"
         if not result.interrupted:
@@ -271,7 +278,7 @@ def compare_scenario(sc: Scenario, out_root: FsPath, progress: bool = True, log:
         rows["explicit"] = ex.summary()
         previous_tube: Solution | None = None
         for label, settings in progress_bar(runs, len(runs), f"[{sc.name}] compare", enabled=progress):
-            init: Any = settings.init
+            init: Any = settings.start()
             if label.startswith("tube") and previous_tube is not None:
                 # continuation in ε: the optimum of the next smaller tube is feasible here
                 init = previous_tube

@@ -65,3 +65,15 @@ def test_auto_start_is_the_cascade_from_its_threshold_on(line_problem) -> None:
     assert auto.stats["init"] == "rest" and auto.stats["iterations"] == rest.stats["iterations"]
     with pytest.raises(ValueError, match="uniform grid"):
         solve(prob, g.with_counts((1, 2, 1, 1, 1, 1)), init="cascade")
+
+
+def test_scenario_auto_start_is_the_cascade_from_its_threshold_on() -> None:
+    # a scenario's "auto" start: the explicit method below AUTO_N (a scenario has a path),
+    # the cascade from AUTO_N on (uniform grids only); a named start is kept as it is
+    from ocp.collocation import Grid
+    from scenarios.registry import OcpSettings
+
+    assert OcpSettings(grid=Grid(N=cascade.AUTO_N - 1)).start() == "explicit"
+    assert OcpSettings(grid=Grid(N=cascade.AUTO_N)).start() == "cascade"
+    assert OcpSettings(grid=Grid(N=cascade.AUTO_N).with_counts((1,) * cascade.AUTO_N)).start() == "explicit"
+    assert OcpSettings(grid=Grid(N=cascade.AUTO_N), init="rest").start() == "rest"

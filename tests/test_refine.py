@@ -73,7 +73,7 @@ def test_refined_plan_resimulates_within_its_tolerance(name: str, tmp_path) -> N
     ell = prob.params.length_um
     tol_um = 1e-3 * ell
     start = Grid(N=settings.grid.N, degree=settings.grid.degree, elements=1)
-    sol = solve(prob, start, init=settings.init, refine=tol_um)
+    sol = solve(prob, start, init=settings.start(), refine=tol_um)
     info = sol.stats["refine"]
     assert sol.success and info["verified"], info
     assert len(info["rounds"]) >= 2  # the start did not pass: refinement did the work
