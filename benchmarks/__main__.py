@@ -43,7 +43,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from benchmarks import textbook
+from benchmarks import speed, textbook
 from benchmarks.problem import BENCHMARK, BenchmarkProblem
 from models.swimmer import SwimmerModel, build_model
 from ocp import explicit
@@ -61,11 +61,17 @@ DEFAULT_OUT: str = "results/benchmark.json"
 SAME_OPTIMUM_RTOL: float = 1e-6
 """Relative objective agreement expected when both formulations reach the same local optimum."""
 TARGET_SOLVE_S: float = 1.0
-"""Target: N = 100 from rest solves in at most this wall time (s)."""
+"""Target: the benchmark problem from rest to a verified optimum (re-simulated error ≤ 1e-3 ℓ)
+in at most this wall time (s): build + solve + re-simulation."""
 TARGET_PER_ITER_SPEEDUP: float = 15.0
 """Target: the product's time per iteration is at least this many times below the textbook's."""
-TARGET_SCALING_RATIO: float = 20.0
-"""Target: per-iteration time at N = 1600 is at most this many times that at N = 100."""
+TARGET_SCALING_RATIO: float = 18.0
+"""Target: per-iteration time at N = 1600 is at most this many times that at N = 100
+(linear is 16)."""
+TARGET_LARGE_N_S: float = 20.0
+"""Target: the benchmark problem at N = 1600 solved to convergence in at most this wall time (s)."""
+LARGE_N: int = 1600
+"""N of the large-N targets."""
 TARGET_EXPLICIT_S: float = 0.050
 """Target: the explicit method integrates a full scenario in at most this wall time (s)."""
 WARM_SCENARIO: str = "circle"
@@ -81,6 +87,13 @@ IPOPT_LOG_RG_COLUMN: int = 6
 WHAT_IF_IPOPT: tuple[tuple[str, Any], ...] = (("mumps_pivot_order", 0),)
 """A what-if of the per-iteration profile: Ipopt options the product does not set
 (MUMPS with the AMD ordering instead of its automatic choice)."""
+
+
+EXTRA_SECTIONS: tuple[tuple[str, Any, Any], ...] = (
+    ("speed", lambda cfg, log: speed.run(cfg.speed, log), speed.format_lines),
+)
+"""Further sections of the run, one line each: (key in benchmark.json, run(cfg, log) → JSON-ready
+dict, format(that dict) → report lines). A benchmark module of its own hooks in here."""
 
 
 @dataclass(frozen=True)
@@ -104,6 +117,8 @@ class RunConfig:
         jit_profile: also measure the product's NLP with its element Functions compiled.
         scaling_profile_N: N of the per-iteration profile of the first iterations.
         scaling_profile_iters: iterations of that profile (Ipopt max_iter).
+        side_by_side_fatrop: also run the product with fatrop side by side (jit).
+        speed: the speed section (benchmarks/speed.py).
         quick: tiny sizes for the test suite.
     """
 
@@ -121,6 +136,8 @@ class RunConfig:
     jit_profile: bool = True
     scaling_profile_N: tuple[int, ...] = (100, 1600)
     scaling_profile_iters: int = 15
+    side_by_side_fatrop: bool = True
+    speed: speed.SpeedConfig = speed.SpeedConfig()
     quick: bool = False
 
 
@@ -139,6 +156,8 @@ QUICK = RunConfig(
     jit_profile=False,
     scaling_profile_N=(8, 16),
     scaling_profile_iters=5,
+    side_by_side_fatrop=True,
+    speed=speed.QUICK_SPEED,
     quick=True,
 )
 """The configuration of ``--quick``."""
@@ -163,13 +182,15 @@ def _grid_dict(grid: Grid) -> dict[str, Any]:
     return {"N": grid.N, "degree": grid.degree, "scheme": grid.scheme, "elements": grid.elements, "grading": grid.grading}
 
 
-def _product_row(problem: Problem, grid: Grid, ipopt: IpoptOptions, init: str = "rest", case: str = "benchmark", jit: bool = False) -> tuple[dict[str, Any], Solution | None]:
+def _product_row(problem: Problem, grid: Grid, ipopt: IpoptOptions, init: str = "rest", case: str = "benchmark", jit: bool = False,
+                 solver: str = "ipopt") -> tuple[dict[str, Any], Solution | None]:
     """One product solve through the public ``ocp.solver.solve``, as a table row."""
-    label = _grid_label(grid) + (" + jit" if jit else "")
-    row: dict[str, Any] = {"method": "product", "case": case, "grid_label": label, "grid": _grid_dict(grid), "init": init, "jit": jit}
+    label = _grid_label(grid) + (" + jit" if jit else "") + (f" + {solver}" if solver != "ipopt" else "")
+    row: dict[str, Any] = {"method": "product", "case": case, "grid_label": label, "grid": _grid_dict(grid), "init": init, "jit": jit,
+                           "solver": solver}
     t0, c0 = time.perf_counter(), time.process_time()
     try:
-        sol = solve(problem, grid, init=init, ipopt=ipopt, jit=bool(jit))
+        sol = solve(problem, grid, init=init, ipopt=ipopt, jit=bool(jit), solver=solver)
     except Exception as exc:  # a benchmark records failures instead of stopping
         row.update({"status": f"error: {type(exc).__name__}: {exc}", "success": False})
         return row, None
@@ -302,17 +323,19 @@ def run_side_by_side(
     Returns (textbook rows, product rows, comparison rows)."""
     opts = replace(ipopt, max_iter=cfg.textbook_max_iter).nlpsol_options()["ipopt"]
     problem = bench.problem()
-    variants: list[tuple[int | None, bool]] = [(1, False), (None, False)] + ([(1, True)] if cfg.side_by_side_jit else [])
+    variants: list[tuple[int | None, bool, str]] = [(1, False, "ipopt"), (None, False, "ipopt")]
+    variants += [(1, True, "ipopt")] if cfg.side_by_side_jit else []
+    variants += [(1, True, "fatrop")] if cfg.side_by_side_fatrop else []
     t_rows, p_rows, comparison = [], [], []
     for N in cfg.textbook_N:
-        runs_p: dict[tuple[int | None, bool], list[dict[str, Any]]] = {v: [] for v in variants}
+        runs_p: dict[tuple[int | None, bool, str], list[dict[str, Any]]] = {v: [] for v in variants}
         runs_t: list[dict[str, Any]] = []
         sol_el1: Solution | None = None
         res: textbook.TextbookResult | None = None
         for rep in range(cfg.repeats):
-            for el, jit in variants:
-                prow, sol = _product_row(problem, bench.grid(N, el), ipopt, jit=jit)
-                runs_p[(el, jit)].append(prow)
+            for el, jit, solver in variants:
+                prow, sol = _product_row(problem, bench.grid(N, el), ipopt, jit=jit, solver=solver)
+                runs_p[(el, jit, solver)].append(prow)
                 if el == 1 and not jit and sol is not None:
                     sol_el1 = sol
             trow, tres = _textbook_row(bench, N, opts, model)
@@ -345,6 +368,7 @@ def run_side_by_side(
                 "speedup_solve": _ratio(row.get("solve_s", math.nan), prow["solve_s"]),
                 "same_discretisation": prow["grid"]["elements"] == 1,
                 "product_jit": bool(prow.get("jit")),
+                "product_solver": prow.get("solver", "ipopt"),
             }
             hz = harness.get(N)
             if cmp["same_discretisation"] and not cmp["product_jit"] and hz is not None and "t_proc_total" in hz and "solve_cpu_s" in row:
@@ -627,49 +651,90 @@ def run_profile(cfg: RunConfig, harness: dict[int, dict[str, Any]], jit: dict[st
     return prof
 
 
-def check_targets(
-    cfg: RunConfig,
-    scaling: list[dict[str, Any]],
-    comparison: list[dict[str, Any]],
-    expl: list[dict[str, Any]],
-    harness: dict[int, dict[str, Any]],
-    scaling_profile: list[dict[str, Any]],
-    side: list[dict[str, Any]],
-) -> list[dict[str, Any]]:
-    """The issue's targets, met or missed, with the measured figure (wall time, and CPU
-    time where CasADi records it: the machine may be shared)."""
-    out = []
+def _target(target: str, measured: float, unit: str, met: bool, before: float | None = None, before_what: str = "",
+            limited_by: str = "", rows: dict[str, Any] | None = None) -> dict[str, Any]:
+    return {"target": target, "measured": measured, "unit": unit, "met": bool(met), "before": before, "before_what": before_what,
+            "limited_by": limited_by, "rows": rows or {}}
 
-    def prod(N: int) -> dict[str, Any] | None:
-        """The fastest (per iteration) benchmark-grid solve without JIT at N."""
-        rows = [r for r in scaling + side if r["grid"]["N"] == N and r["grid"]["elements"] == 1 and not r.get("jit") and "s_per_iter" in r]
-        return min(rows, key=lambda r: r["s_per_iter"]) if rows else None
 
-    n_ref = 100
-    ref_rows = [r for r in side if r["grid"]["N"] == n_ref] or [r for r in scaling if r["grid"]["N"] == n_ref]
-    for r in ref_rows:
-        if "solve_s" in r:
-            out.append({"target": f"N={n_ref} from rest solves in <= {TARGET_SOLVE_S:g} s, wall [{r['grid_label']}]", "measured": r["solve_s"], "unit": "s", "met": bool(r["success"] and r["solve_s"] <= TARGET_SOLVE_S)})
-    hz = harness.get(n_ref)
-    if hz is not None and "t_proc_total" in hz:
-        out.append({"target": f"N={n_ref} from rest solves in <= {TARGET_SOLVE_S:g} s, CPU [benchmark grid (elements=1)]", "measured": hz["t_proc_total"], "unit": "s", "met": bool(hz["t_proc_total"] <= TARGET_SOLVE_S)})
-    for c in comparison:
-        if c["N"] == n_ref:
-            out.append({"target": f"N={n_ref}: >= {TARGET_PER_ITER_SPEEDUP:g}x less time per iteration than the textbook, wall [{c['product_grid']}]", "measured": c["speedup_per_iter"], "unit": "x", "met": bool(c["speedup_per_iter"] >= TARGET_PER_ITER_SPEEDUP)})
-            if "cpu_speedup_per_iter" in c:
-                out.append({"target": f"N={n_ref}: >= {TARGET_PER_ITER_SPEEDUP:g}x less time per iteration than the textbook, CPU [{c['product_grid']}]", "measured": c["cpu_speedup_per_iter"], "unit": "x", "met": bool(c["cpu_speedup_per_iter"] >= TARGET_PER_ITER_SPEEDUP)})
-    r100, r1600 = prod(n_ref), prod(1600)
-    if r100 is not None and r1600 is not None:
-        ratio = _ratio(r1600["s_per_iter"], r100["s_per_iter"])
-        capped = "" if r1600["success"] else f"; N=1600 stopped: {r1600['status']} after {r1600['iterations']} it"
-        out.append({"target": f"per-iteration time at N=1600 <= {TARGET_SCALING_RATIO:g}x that at N=100, wall of the full solves [benchmark grid{capped}]", "measured": ratio, "unit": "x", "met": bool(ratio <= TARGET_SCALING_RATIO)})
-    prof = {p["grid"]["N"]: p for p in scaling_profile if "ms_per_iter_cpu" in p and not p.get("extra_ipopt")}
-    if 100 in prof and 1600 in prof:
-        ratio = _ratio(prof[1600]["ms_per_iter_cpu"], prof[100]["ms_per_iter_cpu"])
-        out.append({"target": f"per-iteration time at N=1600 <= {TARGET_SCALING_RATIO:g}x that at N=100, CPU over the first {cfg.scaling_profile_iters} iterations [benchmark grid]", "measured": ratio, "unit": "x", "met": bool(ratio <= TARGET_SCALING_RATIO)})
-    for e in expl:
+def check_targets(cfg: RunConfig, data: dict[str, Any]) -> list[dict[str, Any]]:
+    """The issue's targets, met or missed: the figure of this run ("measured", the product
+    as it is now) beside the old behaviour measured in the same run ("before"), and what
+    limits the figure. Wall times are the targets' own; CPU figures are in the sections."""
+    out: list[dict[str, Any]] = []
+    sp = data.get("speed", {})
+    n_ref = 100 if not cfg.quick else cfg.speed.verified_N
+    # 1. a verified optimum from rest
+    vf = [r for r in sp.get("verified_from_rest", []) if r["fresh_process"]]
+    old = next((r for r in vf if "old path" in r["label"]), None)
+    new = [r for r in vf if "old path" not in r["label"] and r["verified"]]
+    if new:
+        best = min(new, key=lambda r: r["wall_s"])
+        solve_s = best.get("solve_s") or math.nan
+        limit = (f"{best['label']}: {best['iterations_all']} Ipopt iterations, the last round's solve {solve_s:.2f} s, build "
+                 f"{best.get('build_s') or math.nan:.2f} s, the rest (earlier rounds, one-step checks, verdict) "
+                 f"{best['wall_s'] - solve_s - (best.get('build_s') or 0.0):.2f} s; the first solve from rest needs 30-60 "
+                 "iterations of 15-25 ms (the KKT factorisations, see the per-iteration profile)")
+        out.append(_target(f"benchmark N={n_ref} from rest to a verified optimum (re-simulated <= 1e-3 l) in <= {TARGET_SOLVE_S:g} s wall, "
+                           "build + solve + re-simulation, a fresh process", best["wall_s"], "s", best["wall_s"] <= TARGET_SOLVE_S,
+                           None if old is None else old["wall_s"], "" if old is None else old["label"], limit,
+                           {"after": best["label"], "after_n_variables": best["n_variables"], "before_verified": None if old is None else old["verified"]}))
+    # 2. per-iteration speed-up against the textbook, at equal objective
+    cmp = [c for c in data.get("comparison", []) if c["N"] == n_ref and c["same_discretisation"]]
+    old_c = next((c for c in cmp if not c["product_jit"] and c.get("product_solver", "ipopt") == "ipopt"), None)
+    equal = [c for c in cmp if c["objective_rel_diff"] <= SAME_OPTIMUM_RTOL or c.get("textbook_from_product_optimum", {}).get("rel_diff_to_product", 1.0) <= SAME_OPTIMUM_RTOL]
+    if equal:
+        best_c = max(equal, key=lambda c: c["speedup_per_iter"])
+        prof = data.get("profile", {}).get("product_jit", {})
+        la = prof.get("linear_algebra_ms_per_iter_cpu")
+        limit = (f"{best_c['product_grid']}: the KKT factorisations (MUMPS, ~2 per iteration with inertia corrections"
+                 + (f"; {la:.1f} of {prof.get('ms_per_iter_cpu', math.nan):.1f} ms/it CPU in the linear algebra with jit" if la else "")
+                 + "); fatrop's Riccati recursion is 1.5-2x cheaper; 15x needs a smaller KKT (condensed collocation states)")
+        out.append(_target(f"N={n_ref} benchmark grid: time per iteration >= {TARGET_PER_ITER_SPEEDUP:g}x below the textbook, wall, at equal objective",
+                           best_c["speedup_per_iter"], "x", best_c["speedup_per_iter"] >= TARGET_PER_ITER_SPEEDUP,
+                           None if old_c is None else old_c["speedup_per_iter"], "" if old_c is None else old_c["product_grid"], limit,
+                           {"after": best_c["product_grid"]}))
+    # 3. N = 1600 to convergence
+    n_big = cfg.speed.cascade_N
+    casc = next((r for r in sp.get("cascade", []) if r.get("mumps_pivot_order") == 7), None)
+    rest_big = next((r for r in data.get("scaling", []) if r["grid"]["N"] == n_big and r["grid"]["elements"] == 1 and not r.get("jit")), None)
+    if casc is not None:
+        lv = casc.get("cascade", [])
+        limit = ("the levels' solves: " + ", ".join(f"N={x['N']} {x['iterations']} it {x.get('solve_time_s') or math.nan:.1f} s" for x in lv)
+                 + "; the finest level's iterations cost ~0.3-0.6 s each (MUMPS grows faster than N)")
+        out.append(_target(f"benchmark grid N={n_big} solved to convergence in <= {TARGET_LARGE_N_S:g} s wall (init='auto': the cascade)",
+                           casc["wall_s"], "s", casc["success"] and casc["wall_s"] <= TARGET_LARGE_N_S,
+                           None if rest_big is None else rest_big.get("call_s"),
+                           "" if rest_big is None else f"rest start: {rest_big['status']} after {rest_big.get('iterations')} it", limit,
+                           {"after_objective": casc["objective"], "before_objective": None if rest_big is None else rest_big.get("objective")}))
+    # 4. per-iteration growth from N = 100 to 1600
+    pi = sp.get("per_iteration", [])
+    lo, hi = (min(cfg.speed.per_iter_N), max(cfg.speed.per_iter_N)) if pi else (0, 0)
+    ratios = {}
+    for r in pi:
+        key = r["solver"] + ("" if r["solver"] == "fatrop" else f" ordering {r['mumps_pivot_order']}")
+        ratios.setdefault(key, {})[r["N"]] = r
+    growth = {k: _ratio(v[hi]["ms_per_iter_cpu"], v[lo]["ms_per_iter_cpu"]) for k, v in ratios.items() if lo in v and hi in v}
+    prof = {p["grid"]["N"]: p for p in data.get("scaling_profile", []) if "ms_per_iter_cpu" in p and not p.get("extra_ipopt")}
+    before = _ratio(prof[hi]["ms_per_iter_cpu"], prof[lo]["ms_per_iter_cpu"]) if lo in prof and hi in prof else None
+    if growth:
+        k_best = min(growth, key=lambda k: growth[k])
+        r_lo, r_hi = ratios[k_best][lo], ratios[k_best][hi]
+        ev = _ratio(r_hi["evaluations_ms_per_iter_cpu"], r_lo["evaluations_ms_per_iter_cpu"])
+        rest_r = _ratio(r_hi["rest_ms_per_iter_cpu"], r_lo["rest_ms_per_iter_cpu"])
+        limit = (f"{k_best}: evaluations grow {ev:.1f}x, the solver's linear algebra {rest_r:.1f}x (MUMPS's fill-in grows faster "
+                 f"than N with its automatic ordering; AMD and fatrop's Riccati recursion are near linear); all variants: "
+                 + ", ".join(f"{k} {g:.1f}x" for k, g in growth.items()))
+        out.append(_target(f"per-iteration CPU at N={hi} <= {TARGET_SCALING_RATIO:g}x that at N={lo} (first {cfg.speed.per_iter_iters} iterations from rest, jit)",
+                           growth[k_best], "x", growth[k_best] <= TARGET_SCALING_RATIO, before, "product options without jit (the old path)", limit,
+                           {"after": k_best, "all": growth}))
+    # 5. the explicit method
+    for e in data.get("explicit", []):
         full = e["status"] == "completed"
-        out.append({"target": f"explicit method, scenario {e['scenario']} ({'full' if full else 'stops at ' + format(e['t_stop_tau'], '.1f') + ' tau: ' + e['status']}), integration <= {TARGET_EXPLICIT_S * MS_PER_S:g} ms", "measured": e["integration_s"] * MS_PER_S, "unit": "ms", "met": bool(e["integration_s"] <= TARGET_EXPLICIT_S)})
+        what = "full" if full else "stops at " + format(e["t_stop_tau"], ".1f") + " tau: " + e["status"]
+        out.append(_target(f"explicit method, scenario {e['scenario']} ({what}), integration <= {TARGET_EXPLICIT_S * MS_PER_S:g} ms",
+                           e["integration_s"] * MS_PER_S, "ms", e["integration_s"] <= TARGET_EXPLICIT_S,
+                           limited_by="" if e["integration_s"] <= TARGET_EXPLICIT_S else "CVODES steps of the closed loop"))
     return out
 
 
@@ -799,9 +864,17 @@ def format_report(data: dict[str, Any]) -> str:
                         f"linear algebra {_ratio(b.get('linear_algebra_ms_per_iter_cpu', math.nan), a.get('linear_algebra_ms_per_iter_cpu', math.nan)):.1f}x"
                     )
     L.append("")
-    L.append("Targets")
+    for key, _, fmt in EXTRA_SECTIONS:
+        if key in data:
+            L.append("")
+            L.extend(fmt(data[key]))
+    L.append("")
+    L.append("Targets (measured now; before = the old behaviour measured in the same run)")
     for t in data["targets"]:
-        L.append(f"  [{'met' if t['met'] else 'MISSED'}] {t['target']}: {_fmt(t['measured'], '.3g')} {t['unit']}")
+        before = f" (before: {_fmt(t.get('before'), '.3g')} {t['unit']}, {t.get('before_what', '')})" if t.get("before") is not None else ""
+        L.append(f"  [{'met' if t['met'] else 'MISSED'}] {t['target']}: {_fmt(t['measured'], '.3g')} {t['unit']}{before}")
+        if t.get("limited_by") and not t["met"]:
+            L.append(f"        limited by: {t['limited_by']}")
     return "\n".join(L) + "\n"
 
 
@@ -864,7 +937,10 @@ def run(cfg: RunConfig, log: Any = print) -> dict[str, Any]:
     data["profile"] = run_profile(cfg, harness, jit, data["textbook"])
     log(f"per-iteration profile of the first {cfg.scaling_profile_iters} iterations")
     data["scaling_profile"] = run_scaling_profile(cfg, bench, ipopt, log)
-    data["targets"] = check_targets(cfg, data["scaling"], data["comparison"], data["explicit"], harness, data["scaling_profile"], data["side_by_side"])
+    for key, section, _ in EXTRA_SECTIONS:
+        log(f"section {key}")
+        data[key] = section(cfg, log)
+    data["targets"] = check_targets(cfg, data)
     data["meta"]["loadavg_end"] = [round(v, 2) for v in os.getloadavg()]
     data["meta"]["total_run_s"] = time.perf_counter() - t0
     return data

@@ -84,11 +84,14 @@ def test_quick_run_has_every_section(quick_run: dict) -> None:
 
 
 def test_textbook_and_product_reach_the_same_optimum(quick_run: dict) -> None:
+    # the product with Ipopt, and with fatrop (same transcription, stage order), against the textbook
     same = [c for c in quick_run["comparison"] if c["same_discretisation"]]
-    assert len(same) == len(QUICK.textbook_N)
+    assert sorted(c["N"] for c in same if c["product_solver"] == "ipopt") == sorted(QUICK.textbook_N)
+    assert sorted(c["N"] for c in same if c["product_solver"] == "fatrop") == sorted(QUICK.textbook_N)
     for c in same:
         assert c["objective_rel_diff"] <= SAME_OPTIMUM_RTOL, c
-        assert c["max_field_diff_H0"] <= FIELD_AGREE_TOL_H0, c
+        if not c["product_jit"]:  # the benchmark compares the fields of the solve without jit
+            assert c["max_field_diff_H0"] <= FIELD_AGREE_TOL_H0, c
         assert math.isfinite(c["textbook_resim_error_ell"])
         assert abs(c["textbook_resim_error_ell"] - c["product_resim_error_ell"]) <= RESIM_AGREE_TOL_ELL, c
 
