@@ -1,4 +1,4 @@
-"""Command line: ``python -m scenarios {list,solve,compare,controllability,readme,regression}``.
+"""Command line: ``python -m scenarios {list,solve,compare,controllability,readme,gaits,regression}``.
 
 Exit status: 0 success; 1 a solver failed (Ipopt's status on one line); 2 bad input (the bad
 value named); 130 interrupted (what was computed is saved, marked "interrupted").
@@ -99,6 +99,16 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Regenerate the results table from OUT/*/summary.json.")
     r.add_argument("--out", type=FsPath, default=DEFAULT_OUT, help="results folder (default: results)")
 
+    gp = sub.add_parser("gaits", help="optimal periodic gaits: build a gait library",
+                        description="Solve, verify and save a gait library (results/gaits/NAME_<Hmax>mT/).")
+    gp.add_argument("spec", nargs="?", default="table", help="gait specification name or .toml path (default: table)")
+    gp.add_argument("--hmax", type=_float, nargs="+", dest="hmax_mT", help="bound(s) on |H| (mT); one library each")
+    gp.add_argument("--alpha0", type=_float, dest="alpha0_rad", help="rest angle of the last joint (rad)")
+    gp.add_argument("--speed-curve", action="store_true", help="also the fastest gait and sinusoid against Hmax")
+    gp.add_argument("--out", type=FsPath, default=DEFAULT_OUT, help="results folder (default: results)")
+    gp.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
+    gp.add_argument("--quiet", action="store_true", help="no progress output")
+
     g = sub.add_parser("regression", help="recompute the regression values",
                        description="Recompute Ipopt objectives per scenario and mode; --update writes tests/regression/.")
     g.add_argument("--update", action="store_true", help="write tests/regression/NAME.json")
@@ -187,6 +197,13 @@ def _cmd_readme(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_gaits(args: argparse.Namespace) -> int:
+    from scenarios.gaits import cmd_gaits
+
+    _check_out(args.out)
+    return cmd_gaits(args)
+
+
 def _cmd_regression(args: argparse.Namespace) -> int:
     from scenarios.regression import run_regression
 
@@ -202,6 +219,7 @@ def main(argv: list[str] | None = None) -> int:
             "compare": lambda: _cmd_compare(args),
             "controllability": lambda: _cmd_controllability(args),
             "readme": lambda: _cmd_readme(args),
+            "gaits": lambda: _cmd_gaits(args),
             "regression": lambda: _cmd_regression(args),
         }[args.command]
         return handler()
