@@ -47,7 +47,7 @@ from __future__ import annotations
 import math
 import re
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path as FsPath
 from typing import Any
@@ -94,13 +94,8 @@ per cycle; the bound only keeps Ipopt's iterates away from meaningless regions."
 HEADING_LIMIT_RAD: float = math.pi
 """Bound on |θ| − |Δθ| within a cycle (rad): no gait turns the swimmer round within a cycle
 (without it, iterates were seen to wander through whole turns and diverge)."""
-PERIOD_SCAN_RATIO: float = math.sqrt(2.0)
-"""Ratio of consecutive periods of the period scan of :meth:`GaitSolver.solve`."""
-PERIOD_SCAN_OUTLIER: float = 0.5
-"""A scanned period whose speed is below this fraction of the best so far is solved again
-from the best gait so far."""
-PERIOD_SCAN_PATIENCE: int = 2
-"""The scan stops in a direction after this many periods without a new best speed."""
+MULTISTART_KEEP: int = 3
+"""Starts of a multi-start solve taken on to the free period (the best by objective)."""
 FREE_DIRECTION_TOL_RAD: float = 0.01
 """A free direction is settled when the optimum's direction of travel moves by less (rad);
 the speed is then settled to far better than the verification's 1 % (it is stationary)."""
@@ -1130,12 +1125,11 @@ class GaitSolver:
     def solve(
         self,
         problem: GaitProblem,
-        init: Gait | CycleGuess,
+        init: Gait | CycleGuess | Sequence[Gait | CycleGuess],
         *,
         verify: bool = True,
         cycles: int = VERIFY_CYCLES,
         refine: bool = True,
-        scan_period: bool = False,
     ) -> Gait:
         """Solve ``problem`` from ``init``, re-simulate, verify; a :class:`Gait`.
 
@@ -1146,9 +1140,8 @@ class GaitSolver:
         returned (verified or not; ``stats["refined_from"]`` says why).
 
         A free direction (speed and efficiency modes) is solved as a short sequence of fixed
-        directions (see :meth:`_solve_free_direction`). ``scan_period`` (speed mode, free
-        direction and period) first scans fixed periods from the guess's (see
-        :meth:`_period_scan`): the robust way to the fastest gait under strong fields.
+        directions (see :meth:`_solve_free_direction`). With a sequence of initial guesses
+        the problem is solved from each (see :meth:`_multistart`) and the best verified kept.
         """
         if not isinstance(problem, GaitProblem):
             raise ValueError(f"problem must be a GaitProblem, got {type(problem).__name__}")
@@ -1156,20 +1149,20 @@ class GaitSolver:
             raise ValueError("problem.params is not the swimmer this GaitSolver was built for")
         if problem.hmax_mT > self.hmax_mT * (1 + 1e-12):
             raise ValueError(f"problem.hmax_mT={problem.hmax_mT!r} exceeds the solver's hmax_mT={self.hmax_mT!r}")
-        guess = CycleGuess.from_gait(init) if isinstance(init, Gait) else init
-        if not isinstance(guess, CycleGuess):
-            raise ValueError(f"init must be a Gait or a CycleGuess, got {type(init).__name__}")
-        if scan_period:
-            if not (problem.mode == "speed" and problem.direction_rad is None and problem.free_period):
-                raise ValueError("scan_period is for speed mode with a free direction and a free period")
-            gait, table = self._period_scan(problem, guess, cycles=cycles)
-            if verify and gait.stats.get("success"):
-                gait = self._verified(gait, problem.delta, cycles)
-            gait = replace(gait, stats={**dict(gait.stats), "period_scan": table})
-        elif problem.mode != "primitive" and problem.direction_rad is None:
-            gait = self._solve_free_direction(problem, guess, verify=verify, cycles=cycles)
+        guesses: list[CycleGuess] | None = None
+        if isinstance(init, (list, tuple)):
+            guesses = [CycleGuess.from_gait(i) if isinstance(i, Gait) else i for i in init]
+            if not guesses or not all(isinstance(gu, CycleGuess) for gu in guesses):
+                raise ValueError("init must be a Gait, a CycleGuess or a non-empty sequence of them")
+            guess = guesses[0]
         else:
-            gait = self._solve_once(problem, guess, verify=verify, cycles=cycles)
+            guess = CycleGuess.from_gait(init) if isinstance(init, Gait) else init
+            if not isinstance(guess, CycleGuess):
+                raise ValueError(f"init must be a Gait, a CycleGuess or a sequence of them, got {type(init).__name__}")
+        if guesses is not None:
+            gait = self._multistart(problem, guesses, verify=verify, cycles=cycles)
+        else:
+            gait = self._solve_any(problem, guess, verify=verify, cycles=cycles)
         first_cycle = (gait.verification.get("from_start") or {}).get("cycle_error", [0.0])[0]
         if verify and refine and not gait.verified and gait.stats.get("success") and first_cycle > VERIFY_RTOL:
             # the first cycle already disagrees: grid error, which a finer grid reduces (a gait
@@ -1225,56 +1218,56 @@ class GaitSolver:
             gait = self._verified(gait, problem.delta, cycles)
         return replace(gait, problem=problem.to_dict(), stats={**dict(gait.stats), "free_direction": history})
 
-    def _period_scan(self, problem: GaitProblem, guess: CycleGuess, *, cycles: int) -> tuple[Gait, list[dict[str, Any]]]:
-        """The best of fixed-period solves at P = P₀·PERIOD_SCAN_RATIO^k (P₀ the guess's period,
-        k = 0, 1, 2, … then −1, −2, … within the period bounds), then the best solved again
-        with the period free. Each period starts from its neighbour's optimum; one whose
-        speed is below PERIOD_SCAN_OUTLIER of the best so far is solved again from the best
-        (time-stretched) and the better kept; the way down starts from the best of the way
-        up. A direction stops after PERIOD_SCAN_PATIENCE periods without a new best. Under
-        200 mT the speed against P has several local maxima and a solve from a sinusoid can
-        end far below them, at any period; at a fixed period most solves are well behaved."""
-        lo, hi = problem.period_bounds_s  # type: ignore[misc]
-        tau = self.params.scales.time_s
-        P0 = float(np.clip(guess.period * tau, lo, hi))
+    def _multistart(self, problem: GaitProblem, guesses: list[CycleGuess], *, verify: bool, cycles: int) -> Gait:
+        """Every guess solved (at its own period when the problem's is free), the
+        MULTISTART_KEEP best of those solved again as the problem states (free period), and
+        the best of these by objective that passes verification returned (or the best, when
+        none does or ``verify`` is off). The problem has local optima at several periods
+        under strong fields, and which one a single start reaches was seen to depend on small
+        details of the start (a sinusoid and the same sinusoid with a square wave, 10 % apart
+        in period, ended 10 × apart in speed); several starts make the fastest gait found a
+        property of the problem rather than of one start."""
         table: list[dict[str, Any]] = []
-        best: Gait | None = None
-
-        def at(P: float, start: CycleGuess, label: str) -> Gait:
-            g = self._solve_free_direction(replace(problem, period_s=P, period_bounds_s=None), start, verify=False, cycles=cycles)
-            table.append({"period_s": P, "period_tau": P / tau, "status": g.status, "speed_um_per_s": g.speed_um_per_s, "from": label})
-            return g
-
-        for direction in (1, -1):
-            current = guess if best is None else CycleGuess.from_gait(best)
-            best_here, misses, k = -math.inf, 0, (0 if direction == 1 else 1)
-            while misses < PERIOD_SCAN_PATIENCE:
-                P = P0 * PERIOD_SCAN_RATIO ** (direction * k)
-                k += 1
-                if not lo <= P <= hi:
+        first: list[Gait] = []
+        for k, guess in enumerate(guesses):
+            sub = problem
+            if problem.free_period:
+                lo, hi = problem.period_bounds_s  # type: ignore[misc]
+                P = float(np.clip(guess.period * self.params.scales.time_s, lo, hi))
+                sub = replace(problem, period_s=P, period_bounds_s=None)
+            g = self._solve_any(sub, guess, verify=False, cycles=cycles)
+            table.append({"start": k, "period_s": sub.period_s, "stage": "start", "status": g.status,
+                          "objective": g.stats.get("objective"), "speed_um_per_s": g.speed_um_per_s})
+            if g.stats.get("success"):
+                first.append(replace(g, stats={**dict(g.stats), "start": k}))
+        if not first:
+            return self._solve_any(problem, guesses[0], verify=verify, cycles=cycles)
+        first.sort(key=lambda g: g.stats["objective"])
+        finals: list[Gait] = []
+        for g in first[:MULTISTART_KEEP]:
+            f = self._solve_any(problem, CycleGuess.from_gait(g), verify=False, cycles=cycles) if problem.free_period else g
+            if not f.stats.get("success") or f.stats["objective"] > g.stats["objective"]:
+                f = replace(g, problem=problem.to_dict())  # freeing the period did not improve it
+            table.append({"start": g.stats["start"], "period_s": f.period_s, "stage": "final", "status": f.status,
+                          "objective": f.stats.get("objective"), "speed_um_per_s": f.speed_um_per_s})
+            finals.append(f)
+        finals.sort(key=lambda g: g.stats["objective"])
+        chosen = finals[0]
+        if verify:
+            for f in finals:
+                v = self._verified(f, problem.delta, cycles)
+                if v.verified:
+                    chosen = v
                     break
-                g = at(P, current, "neighbour" if table else "guess")
-                ok = bool(g.stats.get("success"))
-                if best is not None and (not ok or g.speed_um_per_s < PERIOD_SCAN_OUTLIER * best.speed_um_per_s):
-                    retry = at(P, CycleGuess.from_gait(best), "best so far")
-                    if retry.stats.get("success") and (not ok or retry.speed_um_per_s > g.speed_um_per_s):
-                        g, ok = retry, True
-                if not ok:
-                    misses += 1
-                    continue
-                current = CycleGuess.from_gait(g)
-                if best is None or g.speed_um_per_s > best.speed_um_per_s:
-                    best = g
-                if g.speed_um_per_s > best_here:
-                    best_here, misses = g.speed_um_per_s, 0
-                else:
-                    misses += 1
-        if best is None:
-            return self._solve_free_direction(problem, guess, verify=False, cycles=cycles), table
-        polished = self._solve_free_direction(problem, CycleGuess.from_gait(best), verify=False, cycles=cycles, period_first=False)
-        if not polished.stats.get("success") or polished.speed_um_per_s < best.speed_um_per_s:
-            polished = replace(best, problem=problem.to_dict())  # the free period did not improve: keep the best scanned
-        return polished, sorted(table, key=lambda r: r["period_s"])
+                if f is finals[0]:
+                    chosen = v  # none verifies: report the best, unverified, with its reason
+        return replace(chosen, stats={**dict(chosen.stats), "multistart": table})
+
+    def _solve_any(self, problem: GaitProblem, guess: CycleGuess, *, verify: bool, cycles: int) -> Gait:
+        """One start: a free direction as fixed ones, else the problem as stated."""
+        if problem.mode != "primitive" and problem.direction_rad is None:
+            return self._solve_free_direction(problem, guess, verify=verify, cycles=cycles)
+        return self._solve_once(problem, guess, verify=verify, cycles=cycles)
 
     def _verified(self, gait: Gait, delta: float, cycles: int) -> Gait:
         """``gait`` with :func:`verify_gait` run on its field (nondimensional inputs from the

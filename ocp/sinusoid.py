@@ -36,6 +36,8 @@ STEADY_RTOL: float = 1e-7
 per-cycle displacement to this fraction, over the last STEADY_WINDOW cycles."""
 STEADY_WINDOW: int = 5
 """Cycles over which steadiness is judged."""
+WAVEFORMS: tuple[str, ...] = ("sine", "square")
+"""Waveforms of :func:`steady_orbit` (the baseline is the sine)."""
 TRANSIENT_RTOL: float = 0.01
 """The transient from rest ends when every later cycle's displacement is within this
 fraction of the steady one (the gaits' verification criterion)."""
@@ -84,6 +86,7 @@ class SinusoidOrbit:
     alpha_start_rad: tuple[float, ...]
     state_nd: tuple[float, ...]
     from_rest: bool
+    waveform: str = "sine"
 
     @property
     def energy_per_distance_mT2_s_per_um(self) -> float:
@@ -108,8 +111,12 @@ class SinusoidOrbit:
         P = self.period_s / time_s
         bx, by = self.Bx_mT / field_mT, self.By_mT / field_mT
         edges = np.linspace(0.0, P, int(n) + 1)
-        w = 2 * math.pi / P
-        hy = by * (np.cos(w * edges[:-1]) - np.cos(w * edges[1:])) / (w * np.diff(edges))
+        if self.waveform == "square":  # the mean of sign(sin) over each interval
+            pos = np.clip(np.minimum(edges[1:], P / 2) - edges[:-1], 0.0, None)
+            hy = by * (2 * pos - np.diff(edges)) / np.diff(edges)
+        else:
+            w = 2 * math.pi / P
+            hy = by * (np.cos(w * edges[:-1]) - np.cos(w * edges[1:])) / (w * np.diff(edges))
         lab = np.column_stack([np.full(int(n), bx), hy])
         c, s = math.cos(self.theta_cycle_start_rad), math.sin(self.theta_cycle_start_rad)
         return lab @ np.array([[c, -s], [s, c]])  # rows r_{−θ} h = r_θᵀ h
@@ -117,7 +124,8 @@ class SinusoidOrbit:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready record."""
         return {
-            "field": "H_lab = (Hmax cos(beta), Hmax sin(beta) sin(2 pi t / P))",
+            "field": "H_lab = (Hmax cos(beta), Hmax sin(beta) sin(2 pi t / P))" if self.waveform == "sine"
+            else "H_lab = (Hmax cos(beta), Hmax sin(beta) sign(sin(2 pi t / P)))",
             "hmax_mT": self.hmax_mT,
             "beta_rad": self.beta_rad,
             "Bx_mT": self.Bx_mT,
@@ -144,29 +152,44 @@ def steady_orbit(
     beta_rad: float,
     period_s: float,
     start_nd: Sequence[float] | None = None,
+    waveform: str = "sine",
 ) -> SinusoidOrbit:
     """The steady orbit of the sinusoid (β, P) under peak |H| = hmax_mT.
 
     CVODES (``models.simulate.simulate_nd``, the continuous field) from ``start_nd`` (default:
     the rest shape at the origin, θ = 0), BATCH_CYCLES cycles at a time with output at cycle
     ends, until STEADY_WINDOW consecutive cycles repeat (see STEADY_RTOL) or MAX_CYCLES.
+    ``waveform="square"`` replaces sin(2πt/P) by its sign: the field then keeps |H| = Hmax and
+    flips between (Bx, ±By) every half period (not a baseline: the optimal strokes have this
+    bang-bang character, which makes it a good start for them, see :mod:`ocp.gait`).
     """
+    if waveform not in WAVEFORMS:
+        raise ValueError(f"waveform must be one of {WAVEFORMS}, got {waveform!r}")
     sc = model.params.scales
     hmax = positive_number("hmax_mT", hmax_mT) / sc.field_mT
     beta = real_number("beta_rad", beta_rad)
     P = positive_number("period_s", period_s) / sc.time_s
-    fld = sinusoid_field(hmax * math.cos(beta), hmax * math.sin(beta), P)
+    bx, by = hmax * math.cos(beta), hmax * math.sin(beta)
+    square = waveform == "square"
+    fld = sinusoid_field(bx, by, P)
+    halves = np.array([[bx, by], [bx, -by]] * BATCH_CYCLES)
     from_rest = start_nd is None
     z = model.rest_state_nd.copy() if start_nd is None else np.asarray(start_nd, dtype=float).copy()
     z[:2] = 0.0
     ends = [z]
     converged = False
     while len(ends) - 1 < MAX_CYCLES:
-        t = np.arange(BATCH_CYCLES + 1) * P  # the field is P-periodic: each batch restarts at phase 0
-        res = simulate_nd(model, ends[-1], t, fld, frame="lab")
+        if square:  # piecewise constant: one output per half period, cycle ends kept
+            t = np.arange(2 * BATCH_CYCLES + 1) * (P / 2)
+            res = simulate_nd(model, ends[-1], t, halves, frame="lab", kind="pwc")
+            Z_ends = res.Z[2::2]
+        else:
+            t = np.arange(BATCH_CYCLES + 1) * P  # the field is P-periodic: each batch restarts at phase 0
+            res = simulate_nd(model, ends[-1], t, fld, frame="lab")
+            Z_ends = res.Z[1:]
         if not res.success:
             break
-        ends.extend(res.Z[1:])
+        ends.extend(Z_ends)
         E = np.asarray(ends)
         if len(E) > STEADY_WINDOW + 2:
             tail = E[-(STEADY_WINDOW + 1) :]
@@ -186,7 +209,7 @@ def steady_orbit(
     dev = np.linalg.norm(dp - last, axis=1) / max(float(step[-1]), 1e-300)
     bad = np.nonzero(dev > TRANSIENT_RTOL)[0]
     transient = 0 if bad.size == 0 else int(bad[-1]) + 1
-    energy = (math.cos(beta) ** 2 + 0.5 * math.sin(beta) ** 2) * hmax**2 * P
+    energy = (1.0 if square else math.cos(beta) ** 2 + 0.5 * math.sin(beta) ** 2) * hmax**2 * P
     return SinusoidOrbit(
         hmax_mT=float(hmax_mT),
         beta_rad=beta,
@@ -202,6 +225,7 @@ def steady_orbit(
         alpha_start_rad=tuple(float(a) for a in E[-2, 3:]),
         state_nd=tuple(float(a) for a in E[-1]),
         from_rest=from_rest,
+        waveform=waveform,
     )
 
 

@@ -49,7 +49,7 @@ from models.swimmer import build_model
 from ocp import gait_plots
 from ocp.collocation import Grid
 from ocp.gait import CycleGuess, Gait, GaitLibrary, GaitProblem, GaitSolver, VERIFY_CYCLES
-from ocp.sinusoid import SEARCH_BETAS_RAD, SEARCH_PERIODS_TAU, SinusoidOrbit, best_sinusoid
+from ocp.sinusoid import SEARCH_BETAS_RAD, SEARCH_PERIODS_TAU, SinusoidOrbit, best_sinusoid, steady_orbit
 from ocp.solution import atomic_write_text, to_json
 from scenarios.runner import FIGURE_DPI, _save_figure, _Staging, versions
 
@@ -301,12 +301,13 @@ def solve_entries(
     solver: GaitSolver | None = None,
     verify: bool = True,
     log: Callable[[str], None] = print,
+    multistart: bool = True,
 ) -> list[Gait]:
     """Solve the spec's gaits in order (only ``names`` if given), each from its ``init``
     (default the previous one solved; the first from the baseline); returns every result,
     verified or not. An init that was not solved falls back to the previous gait solved.
-    The reference (first) gait, when it is a speed gait with free direction and period, is
-    found by the period scan of :meth:`ocp.gait.GaitSolver.solve`."""
+    The reference (first) gait, when it starts from the baseline and ``multistart`` is on, is
+    solved from several starts (:func:`reference_starts`) and the best verified kept."""
     gs = solver or GaitSolver(spec.params, spec.hmax_mT, spec.grid)
     done: dict[str, Gait] = {}
     out: list[Gait] = []
@@ -323,10 +324,13 @@ def solve_entries(
         else:
             start = done.get(init_name, previous) if init_name else previous
             init, init_label = start, start.name
-        t0 = time.perf_counter()
-        scan = reference is None and problem.mode == "speed" and problem.direction_rad is None and problem.free_period
-        g = gs.solve(problem, init, verify=verify, scan_period=scan)
-        g = replace(g, stats={**dict(g.stats), "init": init_label})
+        t0, c0 = time.perf_counter(), time.process_time()
+        if multistart and reference is None and init_label == "sinusoid":
+            init = reference_starts(spec, base, gs.grid.N)
+            init_label = f"sinusoid and {len(init) - 1} square waves"
+        g = gs.solve(problem, init, verify=verify)
+        g = replace(g, stats={**dict(g.stats), "init": init_label, "entry_wall_s": time.perf_counter() - t0,
+                              "entry_cpu_s": time.process_time() - c0})
         out.append(g)
         done[g.name] = g
         if g.stats.get("success"):
@@ -342,6 +346,24 @@ def solve_entries(
             + ("" if g.verified else f"  [{(g.verification or {}).get('reason') or g.stats.get('hint', '')}]")
         )
     return out
+
+
+SQUARE_STARTS: tuple[tuple[float, float], ...] = ((0.0, 0.5), (0.0, 1.0), (0.0, 2.0), (-0.1, 1.0), (0.1, 1.0))
+"""Square-wave starts of the reference gait: (β offset rad, period factor) around the best
+sinusoid's (β, P)."""
+
+
+def reference_starts(spec: GaitSpec, base: SinusoidOrbit, n: int) -> list[CycleGuess]:
+    """Starts of the reference gait: the best sinusoid's orbit projected on the grid, and the
+    steady orbits of square waves (|H| = Hmax, flipping between (Bx, ±By)) around it, which
+    have the bang-bang character of the optimal strokes (see ocp.gait)."""
+    model = build_model(spec.params)
+    starts = [CycleGuess.from_sinusoid(base, n, spec.params)]
+    for dbeta, factor in SQUARE_STARTS:
+        beta = min(base.beta_rad + dbeta, math.pi / 2)
+        o = steady_orbit(model, spec.hmax_mT, beta, base.period_s * factor, waveform="square")
+        starts.append(CycleGuess.from_sinusoid(o, n, spec.params))
+    return starts
 
 
 @dataclass
