@@ -1,4 +1,5 @@
-"""Regression values of the Ipopt objectives, per scenario and mode.
+"""Regression values of the Ipopt objectives, per scenario and mode, and per pinned gait of
+the gait specifications (``tests/regression/gaits_SPEC.json``).
 
 ``tests/regression/NAME.json`` holds, for each pinned mode of scenario NAME, Ipopt's return
 status, iteration count and objective, computed with the scenario's ``[regression]`` settings
@@ -54,6 +55,46 @@ def compute(sc: Scenario) -> tuple[dict[str, Any], dict[str, Solution]]:
     return record, sols
 
 
+GAIT_PREFIX: str = "gaits_"
+"""Regression records of gait specifications are tests/regression/gaits_SPEC.json."""
+
+
+def gait_specs() -> dict[str, Any]:
+    """The gait specifications with a [regression] table, by record name (gaits_SPEC)."""
+    from scenarios.gaits import load_spec, spec_names
+
+    specs = {f"{GAIT_PREFIX}{n}": load_spec(n) for n in spec_names()}
+    return {k: v for k, v in specs.items() if v.regression is not None}
+
+
+def compute_gaits(spec: Any) -> tuple[dict[str, Any], list[Any]]:
+    """Solve the gaits pinned by ``spec``'s [regression] table on its grid (N), from its fixed
+    sinusoid (no search, a single start: no multi-start), without the many-cycle
+    verification; the record and the Gaits."""
+    from dataclasses import replace
+
+    from models.swimmer import build_model
+    from ocp.sinusoid import steady_orbit
+    from scenarios.gaits import solve_entries
+
+    reg = spec.regression
+    grid = replace(spec.grid, N=reg["N"]) if "N" in reg else spec.grid
+    spec = replace(spec, grid=grid)
+    orbit = steady_orbit(build_model(spec.params), spec.hmax_mT, reg["sinusoid_beta_rad"], reg["sinusoid_period_s"])
+    gaits = solve_entries(spec, orbit, names=list(reg["gaits"]), verify=False, log=lambda _s: None,
+                           multistart=False)
+    record: dict[str, Any] = {"specification": spec.name, "hmax_mT": spec.hmax_mT, "N": grid.N, "gaits": {}}
+    for g in gaits:
+        record["gaits"][g.name] = {
+            "status": g.status,
+            "iterations": g.stats.get("iterations"),
+            "objective": g.stats.get("objective"),
+            "speed_um_per_s": g.speed_um_per_s,
+            "period_s": g.period_s,
+        }
+    return record, gaits
+
+
 def stored(name: str) -> dict[str, Any] | None:
     """The committed record of scenario ``name``, or None."""
     path = REGRESSION_DIR / f"{name}.json"
@@ -63,10 +104,23 @@ def stored(name: str) -> dict[str, Any] | None:
 def run_regression(names: list[str] | None = None, update: bool = False) -> int:
     """Recompute, print old against new, and with ``update`` write the files."""
     reg = registry()
-    unknown = [n for n in names or [] if n not in reg]
+    gspecs = gait_specs()
+    unknown = [n for n in names or [] if n not in reg and n not in gspecs]
     if unknown:
-        raise ValueError(f"unknown scenario(s) {unknown}; known: {sorted(reg)}")
-    for name in names or sorted(reg):
+        raise ValueError(f"unknown scenario(s) {unknown}; known: {sorted(reg) + sorted(gspecs)}")
+    for name in names or sorted(reg) + sorted(gspecs):
+        if name in gspecs:
+            new_g, _ = compute_gaits(gspecs[name])
+            old_g = stored(name) or {"gaits": {}}
+            for gname, rec in new_g["gaits"].items():
+                was = old_g["gaits"].get(gname, {})
+                print(
+                    f"{name:18s} {gname:8s} objective {was.get('objective')!s:>22} -> {rec['objective']!s:<22} "
+                    f"iterations {was.get('iterations')!s:>5} -> {rec['iterations']!s:<5} status {was.get('status')} -> {rec['status']}"
+                )
+            if update:
+                atomic_write_text(REGRESSION_DIR / f"{name}.json", to_json(new_g))
+            continue
         new, _ = compute(reg[name])
         old = stored(name) or {"modes": {}}
         for mode, rec in new["modes"].items():

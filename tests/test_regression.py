@@ -4,7 +4,10 @@ The committed values were written by `make regression-update`; this test recompu
 Each value is also backed by an independent truth that does not come from the stored file:
 the re-simulated trajectory stays within its tolerance; a tube solution never needs more
 energy than exact tracking, when exact tracking is feasible (the explicit method completes);
-D ≥ δ holds along the solution; a point-to-point solution ends on its target.
+D ≥ δ holds along the solution; a point-to-point solution ends on its target. The gait
+records (tests/regression/gaits_SPEC.json) are backed likewise: CVODES reproduces each gait's
+predicted cycle to the verification's 1 %, the field bound and D ≥ δ hold, and the energy is
+the sum over the field's rows.
 """
 
 from __future__ import annotations
@@ -16,7 +19,8 @@ import pytest
 
 from ocp.explicit import track
 from ocp.solver import IpoptOptions
-from scenarios.regression import OBJECTIVE_RTOL, compute, stored
+from ocp.gait import VERIFY_RTOL
+from scenarios.regression import OBJECTIVE_RTOL, compute, compute_gaits, gait_specs, stored
 from scenarios.registry import registry
 
 ITERATION_BAND = 0.1
@@ -64,3 +68,36 @@ def test_objective_matches_committed_value(name: str) -> None:
         if mode == "point":
             end = sol.Z[-1, :2]
             assert np.linalg.norm(end - np.asarray(problem.target_um)) / sc.params.length_um <= CONSTRAINT_TOL
+
+
+# ---- gait specifications: two gait problems each ---------------------------------------------
+GAIT_SPECS = gait_specs()
+ENERGY_RTOL = 1e-12
+"""Energy of a piecewise-constant field recomputed from its rows: one sum, round-off only."""
+
+
+@pytest.mark.parametrize("name", sorted(GAIT_SPECS))
+def test_gait_objectives_match_committed_values(name: str) -> None:
+    ref = stored(name)
+    assert ref is not None, f"tests/regression/{name}.json missing: run `make regression-update`"
+    spec = GAIT_SPECS[name]
+    new, gaits = compute_gaits(spec)
+    assert set(new["gaits"]) == set(ref["gaits"]) == set(spec.regression["gaits"])
+    for g in gaits:
+        rec, was = new["gaits"][g.name], ref["gaits"][g.name]
+        assert rec["status"] == was["status"]
+        assert rec["objective"] == pytest.approx(was["objective"], rel=OBJECTIVE_RTOL)
+        band = max(3, math.ceil(ITERATION_BAND * was["iterations"]))
+        assert abs(rec["iterations"] - was["iterations"]) <= band
+        # independent truths: CVODES reproduces the predicted cycle, the bound and D hold, the
+        # energy is the field's
+        ell = g.params.length_um
+        g_col = np.array(g.stats["g_collocation"])
+        scale = math.hypot(*g_col[:2]) / ell + abs(g_col[2])
+        err = (math.hypot(g.g[0] - g_col[0], g.g[1] - g_col[1]) / ell + abs(g.g[2] - g_col[2])) / scale
+        assert err <= VERIFY_RTOL
+        assert g.max_field_mT <= spec.hmax_mT * (1 + CONSTRAINT_TOL)
+        D = np.asarray(g.verification["D_cycle"])
+        assert D.min() >= float(g.problem["delta"]) - CONSTRAINT_TOL
+        energy = float(np.sum(np.diff(g.t_s) * np.sum(g.H_start_mT[:-1] ** 2, axis=1)))
+        assert g.energy_mT2_s == pytest.approx(energy, rel=ENERGY_RTOL)
