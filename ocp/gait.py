@@ -68,7 +68,7 @@ from ocp.solver import IpoptOptions, ipopt_outcome
 GAIT_MODES: tuple[str, ...] = ("speed", "efficiency", "primitive")
 """Objectives of :class:`GaitProblem`."""
 DEFAULT_GAIT_GRID: Grid = Grid(N=40, degree=4, scheme="radau", elements=2, grading=4.0)
-"""Grid of one cycle: 48 piecewise-constant field intervals, each cut into two Radau
+"""Grid of one cycle: 40 piecewise-constant field intervals, each cut into two Radau
 elements (degree 4), the first a fifth of the interval (the product's default element
 layout: the shape's fast transient follows every field jump). See the README for the
 measured effect of N on speed, solve time and re-simulated error."""

@@ -56,9 +56,9 @@ from scenarios.runner import FIGURE_DPI, _save_figure, _Staging, versions
 SPEC_DIR: str = "gaits"
 """Folder of the built-in specifications under ``scenarios/data``."""
 DEFAULT_SPEC: str = "table"
-SPEED_CURVE_HMAX_MT: tuple[float, ...] = (12.5, 25.0, 50.0, 100.0, 200.0, 400.0)
-"""Bounds of the speed-against-Hmax figure (mT): a factor 32, from well inside the quadratic
-regime (0.024 H₀) to 0.77 H₀."""
+SPEED_CURVE_HMAX_MT: tuple[float, ...] = (25.0, 50.0, 100.0, 200.0)
+"""Bounds of the speed-against-Hmax figure (mT): a factor 8, from the quadratic regime
+(0.05 H₀) to 0.39 H₀; a bound whose library is already built (same swimmer) is read from it."""
 GIF_CYCLES: int = 3
 """Cycles of the reference gait in the GIF."""
 ENTRY_KEYS: frozenset[str] = frozenset(
@@ -412,7 +412,7 @@ def build_library(
     search: dict[str, Any] = {"search": []}
     try:
         say(f"[{spec.library_name}] best sinusoid under |H| <= {spec.hmax_mT:g} mT ...")
-        base, search = baseline(spec, log=None)
+        base, search = baseline(spec, log=say)
         say(f"  sinusoid  beta {base.beta_rad:.3f} rad, P {base.period_s:.3g} s: {base.speed_um_per_s:.4g} um/s, "
             f"{base.energy_per_distance_mT2_s_per_um:.4g} mT^2 s/um, transient {base.transient_cycles} cycles from rest")
         say(f"[{spec.library_name}] {len(spec.entries)} gaits on N = {spec.grid.N} intervals per cycle ...")
@@ -470,15 +470,23 @@ def speed_curve(spec: GaitSpec, hmax_list: tuple[float, ...], out_root: FsPath, 
     first = spec.entries[0]
     for h in hmax_list:
         s = spec.with_overrides(hmax_mT=h)
-        base, _ = baseline(s)
-        g = solve_entries(replace(s, entries=(first,)), base, log=say)[0]
+        built = _built_reference(s, FsPath(out_root))
+        if built is not None:
+            g, base_d = built
+            source = f"gaits/{s.library_name}/library.json"
+        else:
+            base, _ = baseline(s)
+            g = solve_entries(replace(s, entries=(first,)), base, log=say)[0]
+            base_d, source = base.to_dict(), "solved"
+        v_s, e_s = float(base_d["speed_um_per_s"]), float(base_d["energy_per_distance_mT2_s_per_um"])
         rows.append({"hmax_mT": h, "gait": g.name, "gait_speed_um_per_s": g.speed_um_per_s, "gait_verified": bool(g.verified),
                      "gait_period_s": g.period_s, "gait_energy_per_distance_mT2_s_per_um": g.energy_per_distance_mT2_s_per_um,
-                     "sinusoid_speed_um_per_s": base.speed_um_per_s, "sinusoid_beta_rad": base.beta_rad,
-                     "sinusoid_period_s": base.period_s, "sinusoid_energy_per_distance_mT2_s_per_um": base.energy_per_distance_mT2_s_per_um,
-                     **comparison(g, base)})
+                     "sinusoid_speed_um_per_s": v_s, "sinusoid_beta_rad": float(base_d["beta_rad"]),
+                     "sinusoid_period_s": float(base_d["period_s"]), "sinusoid_energy_per_distance_mT2_s_per_um": e_s,
+                     "speed_ratio": g.speed_um_per_s / v_s, "energy_per_distance_ratio": g.energy_per_distance_mT2_s_per_um / e_s,
+                     "source": source})
         say(f"  Hmax {h:g} mT: gait {g.speed_um_per_s:.4g} um/s ({'verified' if g.verified else 'not verified'}), "
-            f"sinusoid {base.speed_um_per_s:.4g} um/s, ratio {rows[-1]['speed_ratio']:.2f}")
+            f"sinusoid {v_s:.4g} um/s, ratio {rows[-1]['speed_ratio']:.2f} ({source})")
     out = FsPath(out_root) / "gaits"
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "speed_vs_hmax.json", to_json({"specification": spec.name, "params": spec.params.to_dict(), "rows": rows}))
@@ -486,6 +494,23 @@ def speed_curve(spec: GaitSpec, hmax_list: tuple[float, ...], out_root: FsPath, 
     _save_figure(out, "speed_vs_hmax.png", lambda f: fig.savefig(f, dpi=FIGURE_DPI))
     plt.close(fig)
     return rows
+
+
+def _built_reference(spec: GaitSpec, out_root: FsPath) -> tuple[Gait, dict[str, Any]] | None:
+    """The verified reference gait and the baseline of an already built, completed library of
+    ``spec`` (same specification, swimmer and bound) under ``out_root``, or None."""
+    folder = out_root / "gaits" / spec.library_name
+    if not (folder / "library.json").exists():
+        return None
+    try:
+        lib = GaitLibrary.load(folder)
+    except ValueError:
+        return None
+    ref = spec.entries[0]["name"]
+    same = (lib.params == spec.params and lib.hmax_mT == spec.hmax_mT and lib.baseline is not None
+            and lib.meta.get("specification") == spec.name and lib.meta.get("status") == "completed")
+    found = [g for g in lib.gaits if g.name == ref and g.verified]
+    return (found[0], dict(lib.baseline)) if same and found else None  # type: ignore[arg-type]
 
 
 def cmd_gaits(args: Any) -> int:
