@@ -869,6 +869,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = replace(cfg, default_grid_warm=True)
     data = run(cfg, log=lambda s: print(s, flush=True))
     report = format_report(data)
+    if not cfg.quick:  # the gait benchmarks (benchmarks/gaits.py; quick runs of it: python -m benchmarks.gaits --quick)
+        from benchmarks import gaits as gait_benchmarks
+
+        data["gaits"] = gait_benchmarks.run(log=lambda s: print(s, flush=True))
+        report += gait_benchmarks.format_report(data["gaits"])
     print()
     print(report, end="")
     out = args.out if args.out is not None else (None if cfg.quick else DEFAULT_OUT)
