@@ -90,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--init", choices=INIT_KINDS, help="initial guess")
     s.add_argument("--max-iter", type=_positive_int, dest="max_iter", help="Ipopt iteration limit")
     s.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
+    s.add_argument("--eps-study", action="store_true", help="long-range scenarios: also the smallest eps the planner holds")
 
     c = sub.add_parser(
         "compare",
@@ -126,6 +127,10 @@ def _cmd_list() -> int:
         T_tau = sc.T_s / sc.params.scales.time_s
         print(f"{name:18s} {type(sc.path).__name__:12s} T = {sc.T_s:.4g} s ({T_tau:.0f} tau)  "
               f"ocp: {sc.ocp.problem.get('mode', 'penalty')}, N = {sc.ocp.grid.N}   {sc.description}")
+    from scenarios import longrange_run
+
+    for line in longrange_run.list_lines():
+        print(line)
     return EXIT_OK
 
 
@@ -144,6 +149,11 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     from scenarios.registry import get, registry
     from scenarios.runner import solve_scenario
 
+    from scenarios import longrange_run
+
+    if args.name != "all" and longrange_run.is_longrange(args.name):  # the two-scale planner
+        _check_out(args.out)
+        return longrange_run.cmd_solve(args)
     scenarios = list(registry().values()) if args.name == "all" else [get(args.name)]
     planned: list[tuple[Any, Any]] = []
     for sc in scenarios:  # bad combinations fail here, before any work
@@ -170,6 +180,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from scenarios.registry import get
     from scenarios.runner import compare_scenario
 
+    from scenarios import longrange_run
+
+    if longrange_run.is_longrange(args.name):  # exact tracking, full-horizon collocation, two-scale planner
+        _check_out(args.out)
+        return longrange_run.cmd_compare(args)
     sc = get(args.name)
     _check_out(args.out)
     table = compare_scenario(sc, args.out, progress=not args.quiet, log=(lambda *a: None) if args.quiet else print)

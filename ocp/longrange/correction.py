@@ -1,0 +1,219 @@
+"""Correction: the cycle-scale plan closed on the true dynamics, window by window.
+
+The averaged cycle model drifts from the swimmer: the first cycle starts from the rest shape,
+not from a steady start shape; consecutive cycles with different controls start from each
+other's end shapes (transients); the family is an interpolant between measured nodes. Each of
+these errors is small per cycle but a heading error turns the rest of the move, so open loop
+over hundreds of cycles the tracked point leaves the tube.
+
+The loop, for windows of W cycles:
+
+1. from the re-simulated state at the window's start (pose and shape), re-plan the next M ≥ W
+   cycles with the cycle-scale NLP (:class:`ocp.longrange.cycles.CycleNLP`, the same problem
+   as the full plan on a receding horizon: the band inside the tube, progress along the
+   curve, smooth transitions from the last applied control, and a terminal cost pulling the
+   pose after M cycles to the full plan's, or, when the horizon reaches the end, the end
+   condition itself);
+2. synthesise the window's field, each cycle rotated to the heading the cycle model predicts
+   for its start from the re-simulated pose (:mod:`ocp.longrange.synthesis`);
+3. re-simulate the window with CVODES (:func:`models.simulate.simulate_nd`) from the state
+   reached, and record how far the cycle model's prediction of the window's end is from it
+   (the drift this window's re-plan removes).
+
+The re-simulated windows chain exactly into the whole move: CVODES restarts at every field
+switch in both, so one run over the whole horizon (:mod:`ocp.longrange.verify`) reproduces
+them to the integrator's tolerance; that single run is the verdict.
+
+Nondimensional (ℓ, τ, H₀).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from models.simulate import simulate_nd
+from models.swimmer import SwimmerModel
+from ocp.longrange.cycles import CycleNLP, CycleSolution, rollout
+from ocp.longrange.family import OUTPUTS, GaitFamily
+from ocp.longrange.synthesis import cycle_fields
+
+
+@dataclass(frozen=True)
+class WindowSettings:
+    """The receding horizon (cycles) and the weights of the re-plan.
+
+    Attributes:
+        window: W, cycles applied between two re-plans.
+        horizon: M ≥ W, cycles of each re-plan.
+        terminal_weight: w_T of the terminal cost w_T·E_ref·|X_M − X_nom|²/ε_p² (nondimensional;
+            a deviation of ε_p after M cycles costs w_T cycles of energy).
+    """
+
+    window: int = 5
+    horizon: int = 30
+    terminal_weight: float = 30.0
+
+    def __post_init__(self) -> None:
+        for name in ("window", "horizon"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        if self.horizon < self.window:
+            raise ValueError(f"horizon ({self.horizon}) must be at least the window ({self.window})")
+        if not (np.isfinite(self.terminal_weight) and self.terminal_weight >= 0):
+            raise ValueError(f"terminal_weight must be a non-negative number, got {self.terminal_weight!r}")
+
+
+@dataclass
+class Correction:
+    """What the loop produced (nondimensional).
+
+    Attributes:
+        U: (K, 2) the controls applied.
+        theta_anchor: (K,) the heading each cycle's field was rotated to.
+        H_lab: (len(t) − 1, 2) the lab-frame field rows (H₀), the field-off tail included.
+        Z: (len(t), n+2) the re-simulated states, window after window.
+        success: every window integrated.
+        windows: one record per window (JSON-ready).
+        cpu_s, wall_s: the loop's times (re-plans and re-simulations).
+        replan_cpu_s, simulate_cpu_s: their split.
+    """
+
+    U: np.ndarray
+    theta_anchor: np.ndarray
+    H_lab: np.ndarray
+    Z: np.ndarray
+    success: bool
+    windows: list[dict[str, Any]] = field(default_factory=list)
+    cpu_s: float = 0.0
+    wall_s: float = 0.0
+    replan_cpu_s: float = 0.0
+    simulate_cpu_s: float = 0.0
+    failed_replans: int = 0
+
+    def drift_summary(self, length_ell: float) -> dict[str, Any]:
+        """The cycle model's error over each window, against the re-simulation (μm, rad):
+        what the re-plans removed."""
+        pos = np.array([w["drift_ell"] for w in self.windows]) * length_ell
+        head = np.array([abs(w["drift_rad"]) for w in self.windows])
+        cyc = np.array([w["cycles"] for w in self.windows])
+        first = self.windows[0] if self.windows else None
+        later = pos[1:] if pos.size > 1 else pos
+        return {
+            "windows": int(pos.size),
+            "first_window_drift_um": None if first is None else float(pos[0]),
+            "first_window_heading_drift_rad": None if first is None else float(head[0]),
+            "max_window_drift_um": float(np.max(later)) if later.size else None,
+            "mean_drift_per_cycle_um": float(np.sum(pos) / max(1, np.sum(cyc))),
+            "max_heading_drift_rad": float(np.max(head)) if head.size else None,
+            "total_drift_um": float(np.sum(pos)),
+            "failed_replans": self.failed_replans,
+        }
+
+
+def correct(
+    family: GaitFamily,
+    model: SwimmerModel,
+    nominal: CycleSolution,
+    mpc: CycleNLP,
+    Z0: np.ndarray,
+    t: np.ndarray,
+    *,
+    settings: WindowSettings,
+    eps_plan: float,
+    eps_end: float,
+    a_max: float,
+    smoothness: float,
+    log_growth_budget: float = float("inf"),
+    progress: Callable[[str], None] | None = None,
+) -> Correction:
+    """Run the loop of the module doc over the nominal plan's K cycles, then the field-off
+    tail of the time grid ``t`` (τ), from the full state Z0 (ℓ, rad)."""
+    cpu0, t0 = time.process_time(), time.perf_counter()
+    K, n, M, W = nominal.K, family.n_intervals, mpc.K, settings.window
+    U = nominal.U.copy()
+    sigma_track = nominal.sigma.copy()
+    theta_anchor = np.zeros(K)
+    H_all = np.zeros((len(t) - 1, 2))
+    Z_all = np.full((len(t), model.nx), np.nan)
+    Z_all[0] = Z0
+    z = np.asarray(Z0, dtype=float).copy()
+    windows: list[dict[str, Any]] = []
+    replan_cpu = sim_cpu = 0.0
+    failed = 0
+    w_T = settings.terminal_weight / max(eps_plan, 1e-12) ** 2
+    log_mu = lambda UU: float(np.sum(family.evaluate(UU[:, 0], UU[:, 1])[:, OUTPUTS.index("log_growth")])) if len(UU) else 0.0  # noqa: E731
+    ok = True
+    k0 = 0
+    while k0 < K:
+        k1 = min(K, k0 + W)
+        pose = z[0:3].copy()
+        record: dict[str, Any] = {"k0": k0, "cycles": k1 - k0}
+        if k0 > 0:
+            c0 = time.process_time()
+            U_ext = np.vstack([U[k0 : k0 + M], np.zeros((max(0, k0 + M - K), 2))])
+            X_guess = rollout(family, pose, U_ext)
+            sig_guess = np.concatenate([sigma_track[k0 : k0 + M], np.full(max(0, k0 + M - K), mpc.S)])
+            at_end = k0 + M >= K
+            # the growth budget left, shared out over the cycles left (never below the plan's own use)
+            left = log_growth_budget - log_mu(U[:k0])
+            budget = max(log_mu(U_ext), left * min(1.0, M / (K - k0))) if np.isfinite(left) else float("inf")
+            sol = mpc.solve(
+                (X_guess, U_ext, sig_guess), pose, theta_free=False, eps_plan=eps_plan,
+                eps_end=eps_end if at_end else None, a_max=a_max, smoothness=smoothness, log_growth_budget=budget,
+                u_prev=U[k0 - 1], w_prev=(1.0, 1.0), X_nom=None if at_end else nominal.X[k0 + M], w_T=0.0 if at_end else w_T,
+                idle_from=(K - k0) if k0 + M > K else None, sigma_min=float(sigma_track[k0 - 1]),
+            )
+            replan_cpu += time.process_time() - c0
+            m = min(M, K - k0)
+            record.update({"replan_status": sol.status, "replan_iterations": sol.iterations, "replan_cpu_s": sol.cpu_s})
+            if sol.success:
+                U[k0 : k0 + m] = sol.U[:m]
+                sigma_track[k0 : k0 + m] = sol.sigma[:m]
+            else:
+                failed += 1
+        X_pred = rollout(family, pose, U[k0:k1])
+        theta_anchor[k0:k1] = X_pred[:-1, 2]
+        rows = cycle_fields(family, U[k0:k1], X_pred[:-1, 2])
+        i0, i1 = k0 * n, k1 * n
+        H_all[i0:i1] = rows
+        c0 = time.process_time()
+        res = simulate_nd(model, z, t[i0 : i1 + 1], rows, frame="lab", kind="pwc")
+        sim_cpu += time.process_time() - c0
+        Z_all[i0 : i1 + 1] = res.Z
+        if not res.success:
+            ok = False
+            record["simulation"] = res.message
+            windows.append(record)
+            break
+        z = res.Z[-1].copy()
+        record.update({
+            "predicted_end": X_pred[-1].tolist(),
+            "simulated_end": z[0:3].tolist(),
+            "drift_ell": float(np.linalg.norm(z[0:2] - X_pred[-1, 0:2])),
+            "drift_rad": float(z[2] - X_pred[-1, 2]),
+        })
+        windows.append(record)
+        if progress is not None and (len(windows) % 10 == 0 or k1 == K):
+            progress(f"correction: {k1}/{K} cycles re-simulated, last window's drift {record['drift_ell']:.3g} l")
+        k0 = k1
+    i_end = K * n
+    if ok and len(t) - 1 > i_end:  # the field-off tail
+        c0 = time.process_time()
+        res = simulate_nd(model, z, t[i_end:], np.zeros((len(t) - 1 - i_end, 2)), frame="lab", kind="pwc")
+        sim_cpu += time.process_time() - c0
+        Z_all[i_end:] = res.Z
+        ok = bool(res.success)
+    return Correction(
+        U=U, theta_anchor=theta_anchor, H_lab=H_all, Z=Z_all, success=ok, windows=windows,
+        cpu_s=time.process_time() - cpu0, wall_s=time.perf_counter() - t0,
+        replan_cpu_s=replan_cpu, simulate_cpu_s=sim_cpu, failed_replans=failed,
+    )
+
+
+__all__ = ["Correction", "WindowSettings", "correct"]
