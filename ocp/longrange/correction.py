@@ -14,11 +14,12 @@ The loop, for windows of W cycles:
    curve, smooth transitions from the last applied control, and a terminal cost pulling the
    pose after M cycles to the full plan's, or, when the horizon reaches the end, the end
    condition itself);
-2. synthesise the window's field, each cycle rotated to the heading the cycle model predicts
-   for its start from the re-simulated pose (:mod:`ocp.longrange.synthesis`);
-3. re-simulate the window with CVODES (:func:`models.simulate.simulate_nd`) from the state
-   reached, and record how far the cycle model's prediction of the window's end is from it
-   (the drift this window's re-plan removes).
+2. synthesise the window's field cycle by cycle, each cycle's field rotated to the heading
+   the swimmer has at its start (:mod:`ocp.longrange.synthesis`), and re-simulate each
+   cycle with CVODES (:func:`models.simulate.simulate_nd`) from the state reached;
+3. record how far the cycle model's prediction of the window's end (from the window's
+   start pose, under the window's controls) is from the re-simulated end: the drift this
+   window's re-plan removes.
 
 The re-simulated windows chain exactly into the whole move: CVODES restarts at every field
 switch in both, so one run over the whole horizon (:mod:`ocp.longrange.verify`) reproduces
@@ -178,20 +179,23 @@ def correct(
             else:
                 failed += 1
         X_pred = rollout(family, pose, U[k0:k1])
-        theta_anchor[k0:k1] = X_pred[:-1, 2]
-        rows = cycle_fields(family, U[k0:k1], X_pred[:-1, 2])
-        i0, i1 = k0 * n, k1 * n
-        H_all[i0:i1] = rows
         c0 = time.process_time()
-        res = simulate_nd(model, z, t[i0 : i1 + 1], rows, frame="lab", kind="pwc")
+        for k in range(k0, k1):  # each cycle's field rotated to the heading it starts at
+            theta_anchor[k] = z[2]
+            rows = cycle_fields(family, U[k : k + 1], theta_anchor[k : k + 1])
+            i0, i1 = k * n, (k + 1) * n
+            H_all[i0:i1] = rows
+            res = simulate_nd(model, z, t[i0 : i1 + 1], rows, frame="lab", kind="pwc")
+            Z_all[i0 : i1 + 1] = res.Z
+            if not res.success:
+                ok = False
+                record["simulation"] = res.message
+                break
+            z = res.Z[-1].copy()
         sim_cpu += time.process_time() - c0
-        Z_all[i0 : i1 + 1] = res.Z
-        if not res.success:
-            ok = False
-            record["simulation"] = res.message
+        if not ok:
             windows.append(record)
             break
-        z = res.Z[-1].copy()
         record.update({
             "predicted_end": X_pred[-1].tolist(),
             "simulated_end": z[0:3].tolist(),
