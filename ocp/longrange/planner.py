@@ -197,6 +197,7 @@ class LongRangeResult:
             "method": METHOD,
             "status": self.status,
             "success": self.followed,
+            "verified": self.followed,
             "T_s": self.figures.get("T_s"),
             "cycles": self.plan.K,
             "energy_mT2_s": None if sol is None else sol.energy_mT2_s,
@@ -251,6 +252,8 @@ def _solution(model: SwimmerModel, t_s: np.ndarray, Z: np.ndarray, H_lab_mT: np.
         path=path,
         T_s=T_s,
         energy_mT2_s=energy(t_s, H_lab_mT),
+        verified=chk.followed,
+        verdict="verified" if chk.followed else f"unverified: {chk.reason}",
         stats=stats,
     )
 
