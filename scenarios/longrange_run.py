@@ -181,8 +181,9 @@ def library_folder(lsc: LongRangeScenario, out_root: FsPath) -> FsPath:
 
 
 def load_family(lsc: LongRangeScenario, out_root: FsPath, model: SwimmerModel, log: Any = print) -> tuple[GaitFamily, dict[str, Any]]:
-    """The stroke family of the scenario's library: an existing OUT/*/family.json of the same
-    library (same digest) if there is one, else fitted now (CVODES; tens of seconds)."""
+    """The stroke family of the scenario's library: an existing family.json of the same library
+    (same digest) in OUT/*/ or the repository's results/*/ if there is one, else fitted now
+    (CVODES on every node; tens of seconds)."""
     from ocp.gait import GaitLibrary  # the gait module's library format
 
     from ocp.longrange.family import FAMILY_FORMAT_VERSION, library_digest
@@ -193,7 +194,8 @@ def load_family(lsc: LongRangeScenario, out_root: FsPath, model: SwimmerModel, l
         raise ValueError(f"[{lsc.name}] the gait library in {folder} is for another swimmer than the scenario's")
     digest = library_digest(library)
     info = {"library_folder": str(folder), "library_digest": digest, "gaits": [g.name for g in library.gaits]}
-    for cand in sorted(FsPath(out_root).glob("*/family.json")):
+    candidates = sorted(FsPath(out_root).glob("*/family.json")) + sorted(_repo_results().glob("*/family.json"))
+    for cand in candidates:
         try:
             d = json.loads(cand.read_text(encoding="utf-8"))
         except (OSError, json.JSONDecodeError):
