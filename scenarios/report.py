@@ -8,6 +8,7 @@ from pathlib import Path as FsPath
 from typing import Any
 
 from ocp.files import atomic_write_text
+from scenarios.longrange_report import is_longrange_summary, longrange_section
 
 
 def _f(v: Any, fmt: str = ".4g") -> str:
@@ -42,6 +43,8 @@ def results_table(out_root: FsPath) -> str:
         "|" + "---|" * 16,
     ]
     for name, s in scenario_summaries(out_root):
+        if is_longrange_summary(s):  # in their own table (scenarios/longrange_report.py)
+            continue
         ex = s.get("methods", {}).get("explicit", {})
         oc = s.get("methods", {}).get("ocp", {})
         rows.append(
@@ -80,6 +83,7 @@ def write_results_readme(out_root: FsPath) -> FsPath:
         "be executed open loop); min D in units D₀ = (M₁/(ηℓ²))². The explicit method stops where exact "
         "tracking breaks down (alignment D → 0, folding |α| → π, or a field bound).\n\n"
         + results_table(root)
+        + longrange_section(scenario_summaries(root))
         + "\nAlso here: `controllability/` (`python -m scenarios controllability`: Kalman test, "
         "minimum-energy steering of the linearisation, its check on the nonlinear model), "
         "`line/compare/` and `circle/compare/` (`python -m scenarios compare NAME`: exact tracking "
