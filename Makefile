@@ -37,3 +37,4 @@ regression-update: $(STAMP)
 
 bench: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m benchmarks
+	MPLBACKEND=Agg $(PY) -m benchmarks --longrange

@@ -877,7 +877,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--out", default=None, help=f"JSON output (default {DEFAULT_OUT}; --quick writes nothing unless given)")
     ap.add_argument("--textbook-max-iter", type=int, default=None, help="Ipopt iteration cap of the textbook reference")
     ap.add_argument("--default-grid-warm", action="store_true", help="also run the warm starts on the product's default grid")
+    ap.add_argument("--longrange", action="store_true", help="only the two-scale planner's benchmark (benchmarks/longrange.py)")
     args = ap.parse_args(argv)
+    if args.longrange:
+        from benchmarks import longrange
+
+        return longrange.main([])
     cfg = QUICK if args.quick else RunConfig()
     if args.textbook_max_iter is not None:
         if args.textbook_max_iter < 1:
