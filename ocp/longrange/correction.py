@@ -173,7 +173,7 @@ def correct(
             replan_cpu += time.process_time() - c0
             m = min(M, K - k0)
             record.update({"replan_status": sol.status, "replan_iterations": sol.iterations, "replan_cpu_s": sol.cpu_s})
-            if sol.success:
+            if sol.usable:
                 U[k0 : k0 + m] = sol.U[:m]
                 sigma_track[k0 : k0 + m] = sol.sigma[:m]
             else:

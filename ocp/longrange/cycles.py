@@ -51,12 +51,18 @@ NX: int = 3
 """Pose (x, y, θ)."""
 NU: int = 2
 """Controls (s, a): steer and amplitude."""
-CYCLE_IPOPT: IpoptOptions = IpoptOptions(tol=1e-8, constr_viol_tol=1e-9, max_iter=500, max_wall_time_s=120.0)
+CYCLE_IPOPT: IpoptOptions = IpoptOptions(tol=1e-8, constr_viol_tol=1e-9, max_iter=150, max_wall_time_s=60.0)
+"""Ipopt options of the full cycle-scale plan. On a family blended from several strokes the
+energy is flat near its optimum and Ipopt's dual infeasibility stalls (seen on the steering
+library: within 1 % of the final objective after ~50 iterations, not converged after 500);
+a feasible iterate at the cap is used as the plan (see :attr:`CycleSolution.feasible`)."""
 WINDOW_IPOPT: IpoptOptions = IpoptOptions(tol=1e-8, constr_viol_tol=1e-9, max_iter=100, max_wall_time_s=20.0)
 """Ipopt options of the correction's re-plans (warm-started: a few to tens of iterations;
-a re-plan that fails keeps the previous controls)."""
-"""Ipopt options of the cycle-scale problems (the product's, with fewer iterations allowed:
-they converge in tens of iterations from the guess of :func:`initial_guess`)."""
+a re-plan that ends neither converged nor feasible keeps the previous controls)."""
+FEASIBILITY_TOL: float = 1e-7
+"""Largest constraint violation of a usable iterate (nondimensional: ℓ, rad, and ℓ² on the
+band rows, where the tube's ε_p² is ~1e-2 ℓ²: a violation of 1e-7 moves the band edge by
+~1e-6 ℓ, far inside the planner's margin)."""
 OBJECTIVES: tuple[str, ...] = ("energy", "progress")
 PROGRESS_ENERGY_WEIGHT: float = 1e-4
 """Weight of the energy (and smoothness) beside progress in the "progress" objective: enough
@@ -91,6 +97,8 @@ class CycleSolution:
         sigma: (K,) path times (τ) of the band centres.
         status: Ipopt's return status; success: an accepted one.
         iterations, objective, cpu_s, wall_s: Ipopt's figures.
+        max_violation: the largest violation of a constraint row or bound at the returned
+            point; feasible: it is at most FEASIBILITY_TOL (a usable plan, optimal or not).
     """
 
     X: np.ndarray
@@ -102,6 +110,17 @@ class CycleSolution:
     objective: float
     cpu_s: float
     wall_s: float
+    max_violation: float = math.inf
+
+    @property
+    def feasible(self) -> bool:
+        """The returned point satisfies every constraint to FEASIBILITY_TOL."""
+        return bool(self.max_violation <= FEASIBILITY_TOL)
+
+    @property
+    def usable(self) -> bool:
+        """Converged, or stopped at a cap on a feasible point."""
+        return self.success or self.feasible
 
     @property
     def K(self) -> int:
@@ -114,6 +133,61 @@ PARAMETERS: tuple[str, ...] = (
     "c_energy", "rho", "eps_plan", "c_progress",
 )
 """The NLP's parameters, in order (see :class:`CycleNLP`)."""
+
+
+class _BestFeasible(ca.Callback):
+    """Ipopt's iteration callback: keeps the iterate of least objective among those that
+    satisfy the constraints to FEASIBILITY_TOL (Ipopt returns its last iterate, which at an
+    iteration cap need not be feasible)."""
+
+    def __init__(self, n_x: int, n_g: int) -> None:
+        ca.Callback.__init__(self)
+        self.n_x, self.n_g = n_x, n_g
+        self.reset(np.zeros(n_x), np.zeros(n_x), np.zeros(n_g), np.zeros(n_g))
+        self.construct("best_feasible", {})
+
+    def reset(self, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> None:
+        """Before a solve: its bounds, nothing kept."""
+        self.bounds = (lbx, ubx, lbg, ubg)
+        self.best: tuple[float, np.ndarray, float] | None = None
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i: int) -> str:
+        return "ret"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.scalar()
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.n_x)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.n_g)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg: list[Any]) -> list[Any]:
+        x = np.asarray(arg[ca.nlpsol_out().index("x")], dtype=float).ravel()
+        g = np.asarray(arg[ca.nlpsol_out().index("g")], dtype=float).ravel()
+        f = float(arg[ca.nlpsol_out().index("f")])
+        viol = _violation(x, g, *self.bounds)
+        if viol <= FEASIBILITY_TOL and (self.best is None or f < self.best[0]):
+            self.best = (f, x.copy(), viol)
+        return [0]
+
+
+def _violation(x: np.ndarray, g: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
+    """Largest violation of a bound or constraint row (inf when not finite)."""
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(g))):
+        return math.inf
+    return max(float(np.max(np.maximum(lbg - g, g - ubg), initial=0.0)), float(np.max(np.maximum(lbx - x, x - ubx), initial=0.0)), 0.0)
 
 
 class CycleNLP:
@@ -177,6 +251,8 @@ class CycleNLP:
         end_gap = X[0:2, K] - path_p(self.S)
         g = ca.vertcat(ca.vec(G_cyc), (Sg[1:] - Sg[:-1]).T, ca.sumsqr(end_gap), ca.sum2(EG[1, :]))
         opts = ipopt.nlpsol_options()
+        self._best = _BestFeasible(n_w, int(g.numel()))
+        opts["iteration_callback"] = self._best
         self.solver = ca.nlpsol("cycles", "ipopt", {"x": w, "p": p, "f": f_obj, "g": g}, opts)
         self.n_w, self.ng = n_w, int(g.numel())
         self.build_wall_s = time.perf_counter() - t0
@@ -250,14 +326,21 @@ class CycleNLP:
         X, U, sig = guess
         x0 = np.clip(self.pack(X, U, np.asarray(sig) / self.S), lbx, ubx)
         cpu0, t0 = time.process_time(), time.perf_counter()
+        self._best.reset(lbx, ubx, lbg, ubg)
         res = self.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         st = self.solver.stats()
-        Xo, Uo, So = self.unpack(np.asarray(res["x"], dtype=float).ravel())
+        xo = np.asarray(res["x"], dtype=float).ravel()
+        fo = float(res["f"])
+        viol = _violation(xo, np.asarray(res["g"], dtype=float).ravel(), lbx, ubx, lbg, ubg)
         status = str(st.get("return_status", "unknown"))
+        best = self._best.best
+        if status not in ACCEPTED_STATUSES and viol > FEASIBILITY_TOL and best is not None:
+            fo, xo, viol = best  # stopped at a cap on an infeasible iterate: the best feasible one seen
+        Xo, Uo, So = self.unpack(xo)
         return CycleSolution(
             X=Xo, U=Uo, sigma=So * self.S, status=status, success=status in ACCEPTED_STATUSES,
-            iterations=int(st.get("iter_count", -1)), objective=float(res["f"]),
-            cpu_s=time.process_time() - cpu0, wall_s=time.perf_counter() - t0,
+            iterations=int(st.get("iter_count", -1)), objective=fo,
+            cpu_s=time.process_time() - cpu0, wall_s=time.perf_counter() - t0, max_violation=viol,
         )
 
 
@@ -314,4 +397,4 @@ def straight_speed(family: GaitFamily, a_max: float, wiggle_max: float, n: int =
     return best
 
 
-__all__ = ["CYCLE_IPOPT", "PARAMETERS", "WINDOW_IPOPT", "CycleNLP", "CycleSolution", "compose", "initial_guess", "rollout", "straight_speed"]
+__all__ = ["CYCLE_IPOPT", "FEASIBILITY_TOL", "PARAMETERS", "WINDOW_IPOPT", "CycleNLP", "CycleSolution", "compose", "initial_guess", "rollout", "straight_speed"]

@@ -212,7 +212,7 @@ class LongRangeResult:
             "hmax_mT", "wiggle_um", "wiggle_median_um", "planning_wall_s", "planning_cpu_s", "correction_wall_s",
             "correction_cpu_s", "verification_wall_s", "verification_cpu_s", "wall_time_s", "cpu_time_s",
             "speed_needed_um_per_s", "speed_max_um_per_s", "mean_speed_um_per_s", "theta0_rad",
-            "plan_status", "plan_iterations", "open_loop_max_distance_um", "open_loop_end_distance_um",
+            "plan_status", "plan_converged", "plan_max_violation", "plan_iterations", "open_loop_max_distance_um", "open_loop_end_distance_um",
             "drift", "windowed_vs_final_um", "t_s_end", "length_um", "plan_growth", "heading_growth_measured",
             "perturbed_max_deviation_um",
         )})
@@ -347,12 +347,12 @@ def plan_long_move(
             prog = nlp.solve(guess, X0, objective="progress", **common)
             dist_end = np.linalg.norm(prog.X[:, 0:2] - end, axis=1)
             reached = np.nonzero((dist_end <= eps_end) & (np.concatenate([[0.0], prog.sigma]) >= S * (1 - 1e-6)))[0]
-            if prog.success and reached.size:
+            if prog.usable and reached.size:
                 break
             K *= 2
             nlp = CycleNLP(family, pf.p, S, K)
             guess = initial_guess(family, t_curve, p_curve, tangent, kappa, K, a_guess, X0, theta_free, length)
-        if not prog.success or reached.size == 0:
+        if not prog.usable or reached.size == 0:
             raise LongRangeInfeasible(
                 f"min_time: no schedule of {K} cycles reaches the path's end (progress solve: {prog.status}); "
                 f"no cycle covers more than {d_any * L:.3g} um of it", figures)
@@ -365,16 +365,16 @@ def plan_long_move(
             build_s += nlp.build_wall_s
             g = (prog.X[: K + 1], prog.U[:K], prog.sigma[:K]) if K <= prog.K else guess
             plan = nlp.solve(g, X0, objective="energy", **common)
-            if plan.success:
+            if plan.usable:
                 break
             K = int(math.ceil(K * 1.03))
         assert plan is not None
         T_s = K * P * tau
-    if not plan.success and math.isfinite(log_G):
+    if not plan.usable and math.isfinite(log_G):
         # was the growth budget the obstacle? the same problem without it tells
         free = nlp.solve((plan.X, plan.U, plan.sigma) if settings.mode == "fixed_T" else guess, X0, objective="energy",
                          **{**common, "log_growth_budget": math.inf})
-        if free.success:
+        if free.usable:
             G = float(np.exp(np.sum(family.evaluate(free.U[:, 0], free.U[:, 1])[:, OUTPUTS.index("log_growth")])))
             mu = np.exp(family.evaluate(free.U[:, 0], free.U[:, 1])[:, OUTPUTS.index("log_growth")])
             figures.update({"plan_growth_unbounded": G, "multiplier_min": float(mu.min())})
@@ -387,7 +387,8 @@ def plan_long_move(
     theta0 = float(plan.X[0, 2])
     H_nom = cycle_fields(family, plan.U, plan.X[:-1, 2])
     t_nd = time_grid(family, plan.K, T_s / tau)
-    figures.update({"plan_status": plan.status, "plan_iterations": plan.iterations, "plan_cpu_s": plan.cpu_s,
+    figures.update({"plan_status": plan.status, "plan_converged": plan.success, "plan_max_violation": plan.max_violation,
+                    "plan_iterations": plan.iterations, "plan_cpu_s": plan.cpu_s,
                     "plan_build_wall_s": build_s, "theta0_rad": theta0, "T_s": T_s, "cycles": plan.K,
                     "plan_energy_mT2_s": energy(t_nd[: plan.K * family.n_intervals + 1], H_nom) * sc.energy_mT2_s})
     figures["planning_cpu_s"] = time.process_time() - t_start_cpu
@@ -395,7 +396,7 @@ def plan_long_move(
     say(f"plan: {plan.status} in {plan.iterations} iterations; {figures['planning_wall_s']:.2f} s planning (wall)")
     Z0 = np.array([X0[0], X0[1], theta0, *params.rest_angles_rad])
     t_s = t_nd * tau
-    if not plan.success:
+    if not plan.usable:
         return LongRangeResult("plan_failed", None, None, plan, None, None, family, settings, curve, figures)
     # ---- 3. the uncorrected plan, re-simulated (diagnostic)
     open_loop = None
