@@ -51,7 +51,7 @@ NX: int = 3
 """Pose (x, y, θ)."""
 NU: int = 2
 """Controls (s, a): steer and amplitude."""
-CYCLE_IPOPT: IpoptOptions = IpoptOptions(tol=1e-8, constr_viol_tol=1e-9, max_iter=150, max_wall_time_s=60.0)
+CYCLE_IPOPT: IpoptOptions = IpoptOptions(tol=1e-8, constr_viol_tol=1e-9, max_iter=150, max_wall_time_s=300.0)
 """Ipopt options of the full cycle-scale plan. On a family blended from several strokes the
 energy is flat near its optimum and Ipopt's dual infeasibility stalls (seen on the steering
 library: within 1 % of the final objective after ~50 iterations, not converged after 500);

@@ -212,7 +212,7 @@ class LongRangeResult:
             "hmax_mT", "wiggle_um", "wiggle_median_um", "planning_wall_s", "planning_cpu_s", "correction_wall_s",
             "correction_cpu_s", "verification_wall_s", "verification_cpu_s", "wall_time_s", "cpu_time_s",
             "speed_needed_um_per_s", "speed_max_um_per_s", "mean_speed_um_per_s", "theta0_rad",
-            "plan_status", "plan_converged", "plan_max_violation", "plan_iterations", "open_loop_max_distance_um", "open_loop_end_distance_um",
+            "plan_status", "plan_converged", "plan_max_violation", "plan_iterations", "plan_energy_mT2_s", "open_loop_max_distance_um", "open_loop_end_distance_um",
             "drift", "windowed_vs_final_um", "t_s_end", "length_um", "plan_growth", "heading_growth_measured",
             "perturbed_max_deviation_um",
         )})
