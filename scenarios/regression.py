@@ -65,11 +65,13 @@ def stored(name: str) -> dict[str, Any] | None:
 
 def run_regression(names: list[str] | None = None, update: bool = False) -> int:
     """Recompute, print old against new, and with ``update`` write the files."""
+    from scenarios import longrange_regression  # the two-scale planner's record
+
     reg = registry()
-    unknown = [n for n in names or [] if n not in reg]
+    unknown = [n for n in names or [] if n not in reg and n != longrange_regression.NAME]
     if unknown:
         raise ValueError(f"unknown scenario(s) {unknown}; known: {sorted(reg)}")
-    for name in names or sorted(reg):
+    for name in [n for n in names or sorted(reg) if n in reg]:
         new, _ = compute(reg[name])
         old = stored(name) or {"modes": {}}
         for mode, rec in new["modes"].items():
@@ -81,4 +83,6 @@ def run_regression(names: list[str] | None = None, update: bool = False) -> int:
             )
         if update:
             atomic_write_text(REGRESSION_DIR / f"{name}.json", to_json(new))
+    if not names or longrange_regression.NAME in names:
+        longrange_regression.run(update=update)
     return 0
