@@ -212,7 +212,7 @@ class LongRangeResult:
             "hmax_mT", "wiggle_um", "wiggle_median_um", "planning_wall_s", "planning_cpu_s", "correction_wall_s",
             "correction_cpu_s", "verification_wall_s", "verification_cpu_s", "wall_time_s", "cpu_time_s",
             "speed_needed_um_per_s", "speed_max_um_per_s", "mean_speed_um_per_s", "theta0_rad",
-            "plan_status", "plan_converged", "plan_max_violation", "plan_iterations", "plan_energy_mT2_s", "open_loop_max_distance_um", "open_loop_end_distance_um",
+            "plan_status", "plan_source", "plan_solve_status", "plan_converged", "plan_max_violation", "plan_iterations", "plan_energy_mT2_s", "open_loop_max_distance_um", "open_loop_end_distance_um",
             "drift", "windowed_vs_final_um", "t_s_end", "length_um", "plan_growth", "heading_growth_measured",
             "perturbed_max_deviation_um",
         )})
@@ -370,7 +370,7 @@ def plan_long_move(
             K = int(math.ceil(K * 1.03))
         assert plan is not None
         T_s = K * P * tau
-    if not plan.usable and math.isfinite(log_G):
+    if not plan.usable and math.isfinite(log_G) and float(np.max(grid[:, 4])) > 0:  # else no plan can exceed the budget
         # was the growth budget the obstacle? the same problem without it tells
         free = nlp.solve((plan.X, plan.U, plan.sigma) if settings.mode == "fixed_T" else guess, X0, objective="energy",
                          **{**common, "log_growth_budget": math.inf})
@@ -384,6 +384,20 @@ def plan_long_move(
                 f"{settings.max_growth:g}): the field could not be executed, nor re-simulated, without feedback on the "
                 "heading; a shorter move, strokes that lock onto the field, or a larger max_growth if the growth is accepted",
                 figures)
+    plan_source = "cycle-scale solve"
+    if not plan.usable and settings.mode == "fixed_T":
+        # the full solve found no feasible point (seen on hundreds of cycles under a shared
+        # machine's caps): the guess (uniform progress along the curve, each cycle's turn
+        # matched to the curvature) is the nominal, and the correction's windowed re-plans,
+        # which keep the band in the tube, do the planning
+        say(f"plan: {plan.status} without a feasible point; the correction re-plans from the initial guess")
+        figures["plan_solve_status"] = plan.status
+        Xg, Ug, sg = guess
+        plan = CycleSolution(X=np.asarray(Xg, dtype=float), U=np.asarray(Ug, dtype=float), sigma=np.asarray(sg, dtype=float),
+                             status=f"initial guess ({plan.status})", success=False, iterations=plan.iterations,
+                             objective=math.nan, cpu_s=plan.cpu_s, wall_s=plan.wall_s, max_violation=0.0)
+        plan_source = "initial guess"
+    figures["plan_source"] = plan_source
     theta0 = float(plan.X[0, 2])
     H_nom = cycle_fields(family, plan.U, plan.X[:-1, 2])
     t_nd = time_grid(family, plan.K, T_s / tau)
