@@ -56,12 +56,13 @@ DATA_DIR: str = "longrange"
 FIGURE_DPI: int = 110
 LONGRANGE_KEYS: frozenset[str] = frozenset(
     {"library", "hmax_mT", "eps_um", "mode", "theta0", "eps_study_um", "margin", "smoothness", "max_growth",
-     "window", "horizon", "terminal_weight", "delta", "open_loop_check", "growth_check"}
+     "window", "horizon", "terminal_weight", "delta", "open_loop_check", "growth_check", "collocation_cap_s"}
 )
 COLLOCATION_CAP_S: float = 600.0
 """Wall-time cap of the full-horizon collocation of ``compare`` (Ipopt's max_wall_time)."""
-COLLOCATION_HARD_CAP_S: float = 1500.0
-"""The child process running it is stopped after this (the NLP's build is not under Ipopt's cap)."""
+COLLOCATION_BUILD_ALLOWANCE_S: float = 300.0
+"""The child process running it is stopped this long after Ipopt's cap (the NLP's build is
+not under Ipopt's cap)."""
 COLLOCATION_MEMORY_BYTES: int = 6 * 1024**3
 """Address-space limit of that child process (it shares the machine)."""
 
@@ -76,6 +77,7 @@ class LongRangeScenario:
     library: str
     eps_study_um: tuple[float, ...] = ()
     source: str = ""
+    collocation_cap_s: float = COLLOCATION_CAP_S
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (summary.json's "scenario")."""
@@ -136,7 +138,10 @@ def scenario_from_toml(name: str, data: dict[str, Any], src: str) -> LongRangeSc
     study = lr.get("eps_study_um", [])
     if not isinstance(study, list) or not all(isinstance(e, (int, float)) and not isinstance(e, bool) and e > 0 for e in study):
         raise ScenarioError(f"{src}: [longrange] eps_study_um must be a list of positive numbers (um), got {study!r}")
-    return LongRangeScenario(name, base, settings, lib, tuple(sorted((float(e) for e in study), reverse=True)), src)
+    cap = lr.get("collocation_cap_s", COLLOCATION_CAP_S)
+    if isinstance(cap, bool) or not isinstance(cap, (int, float)) or not cap > 0:
+        raise ScenarioError(f"{src}: [longrange] collocation_cap_s must be a positive number of seconds, got {cap!r}")
+    return LongRangeScenario(name, base, settings, lib, tuple(sorted((float(e) for e in study), reverse=True)), src, float(cap))
 
 
 def get(name: str) -> LongRangeScenario:
@@ -157,7 +162,8 @@ def get(name: str) -> LongRangeScenario:
 
 
 # ---- the gait library and its family ---------------------------------------------------------------
-def _repo_results() -> FsPath:
+def repo_results() -> FsPath:
+    """The repository's results/ folder (committed gait libraries and stroke families)."""
     return FsPath(__file__).resolve().parents[1] / "results"
 
 
@@ -171,11 +177,11 @@ def library_folder(lsc: LongRangeScenario, out_root: FsPath) -> FsPath:
         raise ValueError(f"[{lsc.name}] no gait library in {str(folder)!r} (library.json missing)")
     hmax = lsc.settings.hmax_mT
     tag = f"{lsc.library}_{hmax:g}mT" if hmax is not None else lsc.library
-    for root in (FsPath(out_root) / "gaits", _repo_results() / "gaits"):
+    for root in (FsPath(out_root) / "gaits", repo_results() / "gaits"):
         if (root / tag / "library.json").is_file():
             return root / tag
     raise ValueError(
-        f"[{lsc.name}] no gait library {tag!r} under {str(FsPath(out_root) / 'gaits')!r} or {str(_repo_results() / 'gaits')!r}: "
+        f"[{lsc.name}] no gait library {tag!r} under {str(FsPath(out_root) / 'gaits')!r} or {str(repo_results() / 'gaits')!r}: "
         f"build it with `python -m scenarios gaits {lsc.library} --hmax {hmax:g}`"
     )
 
@@ -194,7 +200,7 @@ def load_family(lsc: LongRangeScenario, out_root: FsPath, model: SwimmerModel, l
         raise ValueError(f"[{lsc.name}] the gait library in {folder} is for another swimmer than the scenario's")
     digest = library_digest(library)
     info = {"library_folder": str(folder), "library_digest": digest, "gaits": [g.name for g in library.gaits]}
-    candidates = sorted(FsPath(out_root).glob("*/family.json")) + sorted(_repo_results().glob("*/family.json"))
+    candidates = sorted(FsPath(out_root).glob("*/family.json")) + sorted(repo_results().glob("*/family.json"))
     for cand in candidates:
         try:
             d = json.loads(cand.read_text(encoding="utf-8"))
@@ -347,7 +353,7 @@ def solve_longrange(lsc: LongRangeScenario, out_root: FsPath, *, gif: bool = Tru
 
 
 # ---- compare ----------------------------------------------------------------------------------------
-def _collocation_child(sc_name: str, src: str, N: int, queue: Any) -> None:
+def _collocation_child(sc_name: str, src: str, N: int, cap_s: float, queue: Any) -> None:
     """Child process: the full-horizon collocation at N control intervals (Ipopt capped)."""
     try:
         resource.setrlimit(resource.RLIMIT_AS, (COLLOCATION_MEMORY_BYTES, COLLOCATION_MEMORY_BYTES))
@@ -362,7 +368,7 @@ def _collocation_child(sc_name: str, src: str, N: int, queue: Any) -> None:
         sc = lsc.base
         settings = sc.ocp.with_overrides(N=N)
         problem = sc.problem(settings)
-        sol = solve(problem, settings.grid, init="rest", ipopt=replace(IpoptOptions(), max_wall_time_s=COLLOCATION_CAP_S, max_iter=settings.max_iter))
+        sol = solve(problem, settings.grid, init="rest", ipopt=replace(IpoptOptions(), max_wall_time_s=cap_s, max_iter=settings.max_iter))
         out.update({k: v for k, v in sol.summary().items()})
         out["build_time_s"] = sol.stats.get("build_time_s")
         out["n_variables"] = sol.stats.get("n_variables")
@@ -380,15 +386,15 @@ def _collocation_child(sc_name: str, src: str, N: int, queue: Any) -> None:
 
 def full_horizon_collocation(lsc: LongRangeScenario, N: int, log: Any = print) -> dict[str, Any]:
     """The scenario's [ocp] problem at N control intervals in a child process (address space
-    limited, Ipopt capped at COLLOCATION_CAP_S, the child stopped at COLLOCATION_HARD_CAP_S):
-    its summary, or how it ended."""
+    limited, Ipopt capped at the scenario's collocation_cap_s, the child stopped
+    COLLOCATION_BUILD_ALLOWANCE_S later): its summary, or how it ended."""
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    proc = ctx.Process(target=_collocation_child, args=(lsc.name, lsc.source, int(N), q))
+    proc = ctx.Process(target=_collocation_child, args=(lsc.name, lsc.source, int(N), lsc.collocation_cap_s, q))
     t0 = time.perf_counter()
     proc.start()
     out: dict[str, Any] | None = None
-    while proc.is_alive() and time.perf_counter() - t0 < COLLOCATION_HARD_CAP_S:
+    while proc.is_alive() and time.perf_counter() - t0 < lsc.collocation_cap_s + COLLOCATION_BUILD_ALLOWANCE_S:
         try:
             out = q.get(timeout=5.0)
             break
@@ -422,25 +428,34 @@ def compare_longrange(lsc: LongRangeScenario, out_root: FsPath, *, progress: boo
     rows: dict[str, dict[str, Any]] = {"explicit": {"status": ex.status, "t_end_s": float(ex.t[-1]), "distance_um": ex_dist,
                                                     "fraction_of_path": ex_dist / L, "energy_mT2_s": ex.energy_mT2_s,
                                                     "max_field_mT": ex.max_field_mT}}
-    try:
-        res = run_planner(lsc, family, model, replace(lsc.settings, open_loop_check=False, growth_check=False), log=say)
-        s = res.summary()
-        rows["longrange"] = {k: s.get(k) for k in ("status", "T_s", "cycles", "energy_mT2_s", "max_field_mT", "max_distance_um",
-                                                    "end_distance_um", "wall_time_s", "planning_wall_s", "correction_wall_s")}
-        K = res.plan.K
-    except LongRangeInfeasible as err:
-        rows["longrange"] = {"status": "infeasible", "reason": str(err)}
-        res = None
-        K = int(math.floor(lsc.base.T_s / (family.period * family.params.scales.time_s)))
+    keys = ("status", "T_s", "cycles", "energy_mT2_s", "max_field_mT", "max_distance_um", "end_distance_um", "wall_time_s",
+            "planning_wall_s", "correction_wall_s")
+    solved = _solved_run(lsc, FsPath(out_root))
+    res: LongRangeResult | None = None
+    planner_xy: np.ndarray | None = None
+    if solved is not None:  # the planner's row from the run of `solve` with the same scenario and settings
+        s, planner_xy = solved
+        rows["longrange"] = {**{k: s.get(k) for k in keys}, "source": str(FsPath(out_root) / lsc.name / "summary.json")}
+        K = int(s["cycles"])
+    else:
+        try:
+            res = run_planner(lsc, family, model, replace(lsc.settings, open_loop_check=False, growth_check=False), log=say)
+            s = res.summary()
+            rows["longrange"] = {k: s.get(k) for k in keys}
+            K = res.plan.K
+            planner_xy = None if res.solution is None else res.solution.Z[:, 0:2]
+        except LongRangeInfeasible as err:
+            rows["longrange"] = {"status": "infeasible", "reason": str(err)}
+            K = int(math.floor(lsc.base.T_s / (family.period * family.params.scales.time_s)))
     N = K * family.n_intervals
     if collocation:
         rows["collocation"] = full_horizon_collocation(lsc, N, log=say)
     table = {"scenario": lsc.name, "path_length_um": L, "N_needed": N, "cycles": K, "intervals_per_cycle": family.n_intervals,
-             "collocation_cap_s": COLLOCATION_CAP_S, "rows": rows}
+             "collocation_cap_s": lsc.collocation_cap_s, "rows": rows}
     stage = StagedFolder(FsPath(out_root) / lsc.name / "compare")
     try:
         atomic_write_text(stage.dir / "comparison.json", to_json(table))
-        _save_figure(stage.dir, "comparison.png", _comparison_figure(lsc, ex, res, rows, L))
+        _save_figure(stage.dir, "comparison.png", _comparison_figure(lsc, ex, planner_xy, rows, L))
         stage.commit()
     except BaseException:
         stage.discard()
@@ -450,13 +465,31 @@ def compare_longrange(lsc: LongRangeScenario, out_root: FsPath, *, progress: boo
     return table
 
 
-def _comparison_figure(lsc: LongRangeScenario, ex: Solution, res: LongRangeResult | None, rows: dict[str, Any], L: float) -> Any:
+def _solved_run(lsc: LongRangeScenario, out_root: FsPath) -> tuple[dict[str, Any], np.ndarray] | None:
+    """``methods.longrange`` and the re-simulated tracked point (μm) of OUT/NAME/ when `solve`
+    wrote it for this very scenario (same file content and settings), else None."""
+    folder = out_root / lsc.name
+    try:
+        summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return None
+    lr = summary.get("methods", {}).get("longrange")
+    if not lr or json.loads(to_json(lsc.to_dict())) != summary.get("scenario") or "longrange" not in summary.get("files", {}):
+        return None
+    try:
+        sol = Solution.load(folder / summary["files"]["longrange"])
+    except (OSError, ValueError, KeyError):
+        return None
+    return lr, sol.Z[:, 0:2]
+
+
+def _comparison_figure(lsc: LongRangeScenario, ex: Solution, planner_xy: np.ndarray | None, rows: dict[str, Any], L: float) -> Any:
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(11.0, 4.5), gridspec_kw={"width_ratios": [2.0, 1.0]})
     curve_p = lsc.base.path.sample(np.linspace(0.0, lsc.base.T_s, 2000))
     ax.plot(curve_p[:, 0], curve_p[:, 1], "-", color="tab:blue", lw=1.5, label="path")
     ax.plot(ex.Z[:, 0], ex.Z[:, 1], "-", color="tab:red", lw=2.0, label=f"exact tracking ({ex.status})")
-    if res is not None and res.solution is not None:
-        ax.plot(res.solution.Z[:, 0], res.solution.Z[:, 1], "-", color="black", lw=0.6, label=f"two-scale planner ({res.status})")
+    if planner_xy is not None:
+        ax.plot(planner_xy[:, 0], planner_xy[:, 1], "-", color="black", lw=0.6, label=f"two-scale planner ({rows['longrange'].get('status')})")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (μm)")
     ax.set_ylabel("y (μm)")
@@ -536,4 +569,4 @@ def list_lines() -> list[str]:
 
 
 __all__ = ["LongRangeRun", "LongRangeScenario", "cmd_compare", "cmd_solve", "compare_longrange", "eps_study", "get", "is_longrange",
-           "library_folder", "list_lines", "load_family", "names", "scenario_from_toml", "solve_longrange"]
+           "library_folder", "list_lines", "load_family", "names", "repo_results", "scenario_from_toml", "solve_longrange"]
