@@ -108,12 +108,14 @@ def stored(name: str) -> dict[str, Any] | None:
 
 def run_regression(names: list[str] | None = None, update: bool = False) -> int:
     """Recompute, print old against new, and with ``update`` write the files."""
+    from scenarios import longrange_regression  # the two-scale planner's record
+
     reg = registry()
     gspecs = gait_specs()
-    unknown = [n for n in names or [] if n not in reg and n not in gspecs]
+    unknown = [n for n in names or [] if n not in reg and n not in gspecs and n != longrange_regression.NAME]
     if unknown:
-        raise ValueError(f"unknown scenario(s) {unknown}; known: {sorted(reg) + sorted(gspecs)}")
-    for name in names or sorted(reg) + sorted(gspecs):
+        raise ValueError(f"unknown scenario(s) {unknown}; known: {sorted(reg) + sorted(gspecs) + [longrange_regression.NAME]}")
+    for name in [n for n in names or sorted(reg) + sorted(gspecs) if n in reg or n in gspecs]:
         if name in gspecs:
             new_g, _ = compute_gaits(gspecs[name])
             old_g = stored(name) or {"gaits": {}}
@@ -137,4 +139,6 @@ def run_regression(names: list[str] | None = None, update: bool = False) -> int:
             )
         if update:
             atomic_write_text(REGRESSION_DIR / f"{name}.json", to_json(new))
+    if not names or longrange_regression.NAME in names:
+        longrange_regression.run(update=update)
     return 0
