@@ -11,7 +11,8 @@ files can hold paths.
 
 Paths: :class:`Line`, :class:`Circle`, :class:`Wavy` (a sinusoid along a global
 direction), :class:`Spline` (a C² natural cubic spline through timed waypoints) and
-:class:`SpeedProfile` (a time reparametrisation of any path).
+:class:`SpeedProfile` (a time reparametrisation of any path), :class:`TimeShift` (a path
+started later along it, possibly from a point off it that rejoins it).
 """
 
 from __future__ import annotations
@@ -385,9 +386,42 @@ class SpeedProfile(Path):
         return self.path.position(self.clock(t))
 
 
+@dataclass(frozen=True)
+class TimeShift(Path):
+    """Any path started ``offset_s`` later along it, optionally from a point off it.
+
+    position(t) = path.position(t + offset_s) + w(t) · start_offset_um, with
+    w = 1 − (3u² − 2u³), u = min(t/return_s, 1): the curve starts ``start_offset_um`` away
+    from the path and rejoins it smoothly (C¹) at t = return_s, then follows it. A
+    receding-horizon re-plan at time t₀ from a measured point p uses offset_s = t₀ and
+    start_offset_um = p − path(t₀) (see :mod:`ocp.feedback`).
+    """
+
+    path: Path = Line()
+    offset_s: float = 0.0
+    start_offset_um: tuple[float, float] = (0.0, 0.0)
+    return_s: float = 1.0e-4
+
+    def __post_init__(self) -> None:
+        if isinstance(self.path, Mapping):
+            object.__setattr__(self, "path", path_from_dict(self.path))
+        if not isinstance(self.path, Path):
+            raise ValueError(f"path must be a Path, got {self.path!r}")
+        object.__setattr__(self, "offset_s", nonnegative_number("offset_s", self.offset_s))
+        object.__setattr__(self, "start_offset_um", _point("start_offset_um", self.start_offset_um))
+        object.__setattr__(self, "return_s", positive_number("return_s", self.return_s))
+
+    def position(self, t: ca.SX | float) -> ca.SX:
+        base = self.path.position(t + self.offset_s)
+        if self.start_offset_um == (0.0, 0.0):
+            return base
+        u = ca.fmin(ca.fmax(t / self.return_s, 0.0), 1.0)
+        w = 1.0 - u * u * (3.0 - 2.0 * u)
+        return base + w * ca.vertcat(*self.start_offset_um)
+
 def _path_classes() -> Mapping[str, type]:
     return MappingProxyType(
-        {cls.__name__: cls for cls in (Line, Circle, Wavy, Spline, SpeedProfile)}
+        {cls.__name__: cls for cls in (Line, Circle, Wavy, Spline, SpeedProfile, TimeShift)}
     )
 
 
@@ -407,7 +441,7 @@ def path_from_dict(d: Mapping[str, Any]) -> Path:
         raise ValueError(f"unknown field(s) {sorted(unknown)} for path type {kind}; allowed: {sorted(allowed)}")
     if "path" in args:
         args["path"] = path_from_dict(args["path"])
-    for key in ("start_um",):
+    for key in ("start_um", "start_offset_um"):
         if key in args and isinstance(args[key], list):
             args[key] = tuple(args[key])
     if "waypoints_um" in args:
@@ -425,6 +459,7 @@ __all__ = [
     "Wavy",
     "Spline",
     "SpeedProfile",
+    "TimeShift",
     "path_from_dict",
     "SPEED_PROFILE_KINDS",
 ]
