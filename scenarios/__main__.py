@@ -1,4 +1,4 @@
-"""Command line: ``python -m scenarios {list,solve,compare,controllability,readme,regression}``.
+"""Command line: ``python -m scenarios {list,solve,compare,controllability,readme,regression,execute}``.
 
 Exit status: 0 success; 1 a solver failed (Ipopt's status on one line); 2 bad input (the bad
 value named); 130 interrupted (what was computed is saved, marked "interrupted").
@@ -95,6 +95,21 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--out", type=FsPath, default=DEFAULT_OUT, help="results folder (default: results)")
     k.add_argument("--quiet", action="store_true", help="no progress output")
 
+    x = sub.add_parser(
+        "execute",
+        help="execute plans on perturbed, noisy swimmers: open loop, TVLQR, MPC (Monte Carlo)",
+        description="Plan each scenario, then execute the plan on drawn true swimmers; writes OUT/execution/NAME/.",
+    )
+    x.add_argument("names", nargs="*", help="scenarios (default: circle, rescue_line, circle_alpha0_0.1)")
+    x.add_argument("--out", type=FsPath, default=DEFAULT_OUT, help="results folder (default: results)")
+    x.add_argument("--draws", type=_positive_int, help="draws per scenario and method (default 100)")
+    x.add_argument("--methods", help="comma-separated: open_loop,open_loop_body,tvlqr,mpc (default all)")
+    x.add_argument("--workers", type=_positive_int, help="worker processes (default 2)")
+    x.add_argument("--mismatch", type=_float, help="parameter error half-width X (%%, default 10)")
+    x.add_argument("--per-interval", type=_positive_int, dest="per_interval", help="measurements per control interval (default 4)")
+    x.add_argument("--first-seed", type=int, dest="first_seed", help="first seed (default 0)")
+    x.add_argument("--quiet", action="store_true", help="no progress output")
+
     r = sub.add_parser("readme", help="write results/README.md from the saved summaries",
                        description="Regenerate the results table from OUT/*/summary.json.")
     r.add_argument("--out", type=FsPath, default=DEFAULT_OUT, help="results folder (default: results)")
@@ -187,6 +202,13 @@ def _cmd_readme(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_execute(args: argparse.Namespace) -> int:
+    from scenarios.execute import cli
+
+    _check_out(args.out)
+    return cli(args)
+
+
 def _cmd_regression(args: argparse.Namespace) -> int:
     from scenarios.regression import run_regression
 
@@ -203,6 +225,7 @@ def main(argv: list[str] | None = None) -> int:
             "controllability": lambda: _cmd_controllability(args),
             "readme": lambda: _cmd_readme(args),
             "regression": lambda: _cmd_regression(args),
+            "execute": lambda: _cmd_execute(args),
         }[args.command]
         return handler()
     except KeyboardInterrupt:
