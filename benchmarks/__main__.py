@@ -853,7 +853,13 @@ def run(cfg: RunConfig, log: Any = print) -> dict[str, Any]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``python -m benchmarks [--quick] [--out PATH]``."""
+    """Command line: ``python -m benchmarks [--quick] [--out PATH]``;
+    ``python -m benchmarks execution [...]`` runs :mod:`benchmarks.execution` instead."""
+    rest = list(sys.argv[1:] if argv is None else argv)
+    if rest[:1] == ["execution"]:
+        from benchmarks.execution import main as execution_main
+
+        return execution_main(rest[1:])
     ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="tiny N (seconds; timings meaningless)")
     ap.add_argument("--out", default=None, help=f"JSON output (default {DEFAULT_OUT}; --quick writes nothing unless given)")
