@@ -18,8 +18,8 @@ B(t) = ∂f/∂H_lab · r_{θ_ref(t)}, f = ``dynamics_lab``, are CasADi Jacobian
 own Function at the plan's states. The interval's transition (A_k, B_k) is the product of
 exp([[A, B], [0, 0]] δ_j) over ``substeps`` sub-steps whose lengths grow geometrically from
 the interval's start (where the shape's transient after a field jump lives; longest/shortest
-= SUBSTEP_SPREAD), A and B taken
-at each sub-step's midpoint: the exponential midpoint rule, second order in δ_j, exact for
+= SUBSTEP_SPREAD), A and B taken at each sub-step's midpoint: the exponential midpoint
+rule, second order in δ_j, exact for
 the stiff shape modes of a frozen A (checked against CVODES forward sensitivities in
 ``tests/test_feedback.py``).
 
@@ -28,26 +28,25 @@ J = Σ_k (δZ_kᵀ Q δZ_k + u_kᵀ R u_k) h_k + δZ_Kᵀ Q_f δZ_K (nondimensio
 u in H₀, h in τ); u_k = K_k δZ_k with K_k = −(R h_k + B_kᵀ P_{k+1} B_k)⁻¹ B_kᵀ P_{k+1} A_k
 and P_k = Q h_k + A_kᵀ P_{k+1} (A_k + B_k K_k). The weights (:class:`LqrWeights`) follow
 Bryson's rule: a position error of the tube radius ε, an angle error of ``angle_rad`` and a
-field correction of u_s cost the same, where u_s = ε / (T_c √D̄) is the field that closes an
-ε error in the correction time T_c (|ṗ| ≈ √D |H| since D is the determinant of the 2×2 map
-from body field to tracked-point velocity; D̄ is the median of D along the plan). Then the
-closed loop of the tracked point has time constant ≈ T_c where the plan is stable, and the
-Riccati gain beats the instability where it is not (a Riccati solution stabilises whatever
-the weights, if the linearisation is stabilisable).
+field correction of u_s cost the same, with u_s a fraction (``field_fraction``, 20 %) of the
+plan's RMS field: a parameter error of X % calls for corrections of order X % of the plan's
+field, so those of the default 10 % mismatch are cheap next to an ε error. A Riccati
+solution stabilises the linearisation whatever the weights (if it is stabilisable); the
+weights set how hard it tracks. Their measured effect is small (see the README).
 
 **Saturation.** The executed field is projected onto the disc |H| ≤ Hmax.
 
 **MPC.** :class:`MpcController` re-solves the steering problem with the product's
 :func:`ocp.solver.solve` every ``replan_every_tau`` from the measured state, over a window
-of ``window_tau`` (the path shifted in time with :class:`ocp.paths.TimeShift`), primal
-warm-started from the previous plan shifted to the new start; between re-plans a TVLQR
-around the current plan runs at every measurement. Ipopt's multipliers cannot be passed to
-``solve`` today (see the README); a re-plan whose solve fails keeps the previous plan.
+of ``window_tau`` (the path shifted in time with :class:`ocp.paths.TimeShift`) and in a
+tightened tube (``tube_fraction`` of ε), primal warm-started from the previous plan shifted
+to the new start; between re-plans a TVLQR around the current plan runs at every
+measurement. Ipopt's multipliers cannot be passed to ``solve`` today (see the README); a
+re-plan whose solve fails keeps the previous plan.
 """
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field, replace
 from typing import Any

@@ -8,7 +8,10 @@ and writes ``OUT/execution/NAME/``:
 
 * ``plan.csv``/``.json``: the plan; ``plan_mpc.csv``/``.json``: the plan MPC starts from (the
   same problem in the tightened tube, see ``MpcSettings.tube_fraction``);
-* ``draws.csv``: one row per draw and method (success, errors, energy, timings);
+* ``draws.csv``: one row per draw and method: status, success, the largest and the final
+  distance of the true tracked point from the path, the largest distance between the measured
+  and the planned position at the measurement times (camera noise included), the energy and
+  its overhead over the plan, the fraction of saturated intervals, MPC re-plan figures, times;
 * ``fan_METHOD.csv``: every draw's true trajectory, decimated (seed, t, x, y);
 * ``summary.json``: the settings, the plan's checks, the Table swimmer's diffusion
   coefficients, per method the success fraction (with its 95 % Wilson interval), the final
@@ -55,6 +58,7 @@ from ocp.execution import (  # noqa: E402
     thermal_number,
 )
 from ocp.feedback import (  # noqa: E402
+    DEFAULT_POSITION_UM,
     LqrWeights,
     MpcController,
     MpcSettings,
@@ -168,7 +172,7 @@ def scenario(name: str) -> Scenario:
 def tube_radius_um(sc: Scenario) -> float:
     """ε of the scenario (μm): its tube radius, else the TVLQR default position scale."""
     eps = sc.ocp.problem.get("eps_um")
-    return float(eps) if eps else float(LqrWeights().position_um or 0.5)
+    return float(eps) if eps else DEFAULT_POSITION_UM
 
 
 def _resimulation_deviation_um(plan: Solution) -> tuple[float, str]:

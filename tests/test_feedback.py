@@ -377,3 +377,33 @@ def test_wilson_interval():
     assert lo == pytest.approx(0.0, abs=1e-15) and hi == pytest.approx(3.8415 / (100 + 3.8415), rel=1e-4)  # z²/(n+z²)
     lo, hi = wilson_interval(50, 100)
     assert lo < 0.5 < hi and hi - 0.5 == pytest.approx(0.5 - lo)
+
+
+def test_execute_command_rejects_bad_input(capsys):
+    """Bad input is exit status 2 and one line naming the bad value, before any work."""
+    from scenarios.__main__ import main
+
+    assert main(["execute", "no_such_scenario", "--draws", "1"]) == 2
+    assert "no_such_scenario" in capsys.readouterr().err
+    assert main(["execute", "circle", "--methods", "open_loop,bogus", "--draws", "1"]) == 2
+    assert "bogus" in capsys.readouterr().err
+    assert main(["execute", "circle", "--mismatch", "120", "--draws", "1"]) == 2
+    assert "mismatch_pct" in capsys.readouterr().err
+
+
+def test_a_draw_is_a_pure_function_of_its_arguments(tmp_path, plan):
+    """run_draws reads the plan file and returns the same row twice, and the row's figures
+    are those of the execution it describes (recomputed here through execute)."""
+    from scenarios.execute import StudySettings, draw_context, run_draws
+
+    plan.save(tmp_path / "plan")
+    st = StudySettings(draws=1, methods=("tvlqr",))
+    a = run_draws("circle", "tvlqr", [3], st, str(tmp_path / "plan"))[0]
+    b = run_draws("circle", "tvlqr", [3], st, str(tmp_path / "plan"))[0]
+    for key in ("status", "success", "max_error_um", "final_error_um", "energy_mT2_s"):
+        assert a[key] == b[key]
+    ctx = draw_context("circle", "tvlqr", st, str(tmp_path / "plan"), None)
+    ex = execute(ctx.law.grid, ctx.plan.params, TvlqrController(ctx.law), st.execution, 3)
+    err = ex.tracking_error_um(ctx.sc.path)
+    assert a["max_error_um"] == float(err.max()) and a["final_error_um"] == float(err[-1])
+    assert a["success"] == (ex.status == "completed" and err.max() <= TUBE_FACTOR * 0.5)
