@@ -28,6 +28,7 @@ results: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m scenarios compare line --out results --quiet
 	MPLBACKEND=Agg $(PY) -m scenarios compare circle --out results --quiet
 	MPLBACKEND=Agg $(PY) -m scenarios controllability --out results --quiet
+	MPLBACKEND=Agg $(PY) -m scenarios execute --out results --quiet
 	$(PY) -m scenarios readme --out results
 
 regression-update: $(STAMP)
@@ -35,3 +36,4 @@ regression-update: $(STAMP)
 
 bench: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m benchmarks
+	MPLBACKEND=Agg $(PY) -m benchmarks execution

@@ -28,6 +28,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path as FsPath
 from typing import Any
 
@@ -107,7 +108,8 @@ def bench_run(name: str, repeats: int, log: Callable[[str], Any], per_interval: 
         rows.append({"scenario": name, "method": method, "cpu_s": cpu, "wall_s": wall, "steps": int(len(ex.t_s) - 1), "intervals": law.grid.n})
         log(f"  one run {name} {method}: cpu {cpu:.2f} s, wall {wall:.2f} s ({law.grid.n} measurements, {len(ex.t_s) - 1} steps)")
     settings = StudySettings(per_interval=per_interval)
-    mpc_plan = make_mpc_plan(sc, plan, settings.mpc)
+    mpc_plan, fraction, _ = make_mpc_plan(sc, plan, settings.mpc)
+    settings = replace(settings, mpc=replace(settings.mpc, tube_fraction=fraction))
     mpc_law = tvlqr(mpc_plan, model=pb.model, per_interval=per_interval, eps_um=eps, hmax_mT=hmax)
     c0, w0 = time.process_time(), time.perf_counter()
     ctrl = MpcController(pb, sc.ocp.grid, mpc_plan, settings.mpc, hmax_mT=hmax, per_interval=per_interval, model=pb.model, nominal=mpc_law)

@@ -38,8 +38,9 @@ weights set how hard it tracks. Their measured effect is small (see the README).
 
 **MPC.** :class:`MpcController` re-solves the steering problem with the product's
 :func:`ocp.solver.solve` every ``replan_every_tau`` from the measured state, over a window
-of ``window_tau`` (the path shifted in time with :class:`ocp.paths.TimeShift`) and in a
-tightened tube (``tube_fraction`` of ε), primal warm-started from the previous plan shifted
+of ``window_tau`` (the path shifted in time with :class:`ocp.paths.TimeShift`), in a
+tightened tube (``tube_fraction`` of ε) and within the coils' bound |H| ≤ Hmax, primal
+warm-started from the previous plan shifted
 to the new start; between re-plans a TVLQR around the current plan runs at every
 measurement. Ipopt's multipliers cannot be passed to ``solve`` today (see the README); a
 re-plan whose solve fails keeps the previous plan.
@@ -62,7 +63,7 @@ from ocp.collocation import Grid
 from ocp.paths import TimeShift
 from ocp.problem import Problem
 from ocp.solution import D_along, Solution
-from ocp.solver import ACCEPTED_STATUSES, IpoptOptions, solve
+from ocp.solver import ACCEPTED_STATUSES, INTERRUPTED_STATUS, IpoptOptions, solve
 
 DEFAULT_SUBSTEPS: int = 8
 """Sub-steps per feedback interval of the exponential midpoint discretisation: 3e-4 largest
@@ -688,7 +689,7 @@ class MpcController:
             if pb.path is not None:
                 path = TimeShift(pb.path, t0, self._start_offset(t0, Z_meas), min(self.settings.return_tau * sc.time_s, n_win * self.control_h_s))
             last = n_win == n_ctrl
-            kw: dict[str, Any] = {}
+            kw: dict[str, Any] = {"hmax_mT": self.hmax_mT}  # a plan beyond the coils is no plan
             if pb.mode == "tube" and pb.eps_um is not None:
                 kw["eps_um"] = self.settings.tube_fraction * pb.eps_um
             window = replace(
@@ -706,6 +707,8 @@ class MpcController:
         init = shifted(self.current.plan, t0 - self.current.t0_s)
         ipopt = replace(IpoptOptions(), max_iter=self.settings.max_iter)
         sol = solve(window, replace(self.grid, N=n_win), init=init, ipopt=ipopt)
+        if sol.status == INTERRUPTED_STATUS:  # solve turned Ctrl-C into a status: stop the run
+            raise KeyboardInterrupt
         accepted = sol.status in ACCEPTED_STATUSES
         if accepted:
             self.current = tvlqr(

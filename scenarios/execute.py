@@ -93,6 +93,9 @@ TUBE_FACTOR: float = 2.0
 PLAN_RESIM_FRACTION: float = 0.1
 """A plan counts as verified open loop if its re-simulation stays within this fraction of
 the tube radius of its planned trajectory."""
+MPC_PLAN_MAX_ITER: int = 500
+"""Ipopt iterations allowed to the tightened plan MPC starts from (warm-started from the
+plan, it takes 30-80 where it is feasible)."""
 FAN_SAMPLES: int = 200
 """Trajectory points saved per draw for the fan (evenly spaced in time)."""
 WILSON_Z: float = 1.959963984540054
@@ -202,13 +205,21 @@ def make_plan(sc: Scenario, log: Callable[[str], Any] = print) -> Solution:
     return plan
 
 
-def make_mpc_plan(sc: Scenario, plan: Solution, mpc: MpcSettings) -> Solution:
-    """The plan MPC starts from: the scenario's problem in the tightened tube, warm-started
-    from ``plan`` (the plan itself outside tube mode)."""
+def make_mpc_plan(sc: Scenario, plan: Solution, mpc: MpcSettings) -> tuple[Solution, float, str]:
+    """The plan MPC starts from, the tube fraction its re-plans use, and the status of the
+    tightened solve: the scenario's problem in the tightened tube and within the execution's
+    field bound, warm-started from ``plan``. When that problem is not solved within
+    MPC_PLAN_MAX_ITER iterations (the tightened tube needs more field than the coils give),
+    MPC starts from ``plan`` and re-plans in the full tube (fraction 1)."""
     problem = sc.problem()
     if problem.mode != "tube":
-        return plan
-    return solve(replace(problem, eps_um=mpc.tube_fraction * problem.eps_um), sc.ocp.grid, init=plan, ipopt=sc.ipopt())
+        return plan, 1.0, "not tube mode"
+    hmax = default_hmax_mT(plan, problem.hmax_mT)
+    ipopt = replace(sc.ipopt(), max_iter=MPC_PLAN_MAX_ITER)
+    tight = solve(replace(problem, eps_um=mpc.tube_fraction * problem.eps_um, hmax_mT=hmax), sc.ocp.grid, init=plan, ipopt=ipopt)
+    if tight.status in ACCEPTED_STATUSES:
+        return tight, mpc.tube_fraction, tight.status
+    return plan, 1.0, tight.status
 
 
 @dataclass(frozen=True)
@@ -538,13 +549,18 @@ def run_scenario(
         plan.stats.setdefault("T_s", sc.T_s)
         plan.save(stage.dir / "plan")
         mpc_stem = None
+        mpc_info: dict[str, Any] = {}
+        mpc_settings = settings
         if "mpc" in settings.methods:
-            mpc_plan = make_mpc_plan(sc, plan, settings.mpc)
+            mpc_plan, fraction, tight_status = make_mpc_plan(sc, plan, settings.mpc)
             mpc_plan.stats.setdefault("path", sc.path.to_dict())
             mpc_plan.stats.setdefault("T_s", sc.T_s)
             mpc_plan.save(stage.dir / "plan_mpc")
             mpc_stem = os.fspath(stage.dir / "plan_mpc")
-            log(f"[{sc.name}] MPC plan (tube {settings.mpc.tube_fraction:g} eps): {mpc_plan.status}, energy {mpc_plan.energy_mT2_s:.4g} mT^2 s")
+            mpc_settings = replace(settings, mpc=replace(settings.mpc, tube_fraction=fraction))
+            mpc_info = {"tightened_status": tight_status, "tube_fraction_used": fraction, "plan_energy_mT2_s": mpc_plan.energy_mT2_s,
+                        "plan_max_field_mT": mpc_plan.max_field_mT}
+            log(f"[{sc.name}] MPC plan: tightened tube {tight_status}; re-plans in {fraction:g} eps, start plan energy {mpc_plan.energy_mT2_s:.4g} mT^2 s")
         checks = plan_checks(sc, plan, settings)
         log(
             f"[{sc.name}] re-simulation {checks['resim_deviation_um']:.3g} um ({'verified' if checks['verified_open_loop'] else 'NOT verified'} open loop); "
@@ -556,15 +572,16 @@ def run_scenario(
         timing: dict[str, tuple[float, float]] = {}
         stem = os.fspath(stage.dir / "plan")
         for method in settings.methods:
+            run_settings = mpc_settings if method == "mpc" else settings
             w0 = time.perf_counter()
             jobs = _chunks(seeds, 4 * settings.workers)
             got: list[dict[str, Any]] = []
             if pool is None:
-                it = (run_draws(name, method, ch, settings, stem, mpc_stem) for ch in jobs)
+                it = (run_draws(name, method, ch, run_settings, stem, mpc_stem) for ch in jobs)
                 for part in progress_bar(it, len(jobs), f"[{sc.name}] {method}", enabled=progress):
                     got += part
             else:
-                futs = [pool.submit(run_draws, name, method, ch, settings, stem, mpc_stem) for ch in jobs]
+                futs = [pool.submit(run_draws, name, method, ch, run_settings, stem, mpc_stem) for ch in jobs]
                 for f in progress_bar(cf.as_completed(futs), len(futs), f"[{sc.name}] {method}", enabled=progress):
                     got += f.result()
             got.sort(key=lambda r: r["seed"])
@@ -586,6 +603,7 @@ def run_scenario(
             "diffusion": diffusion_coefficients(sc.params, settings.execution.temperature_K),
             "thermal_number": thermal_number(sc.params, settings.execution.temperature_K),
             "methods": {m: method_summary(rows[m], *timing[m]) for m in settings.methods},
+            "mpc": mpc_info,
             "wall_s": time.perf_counter() - t0,
             "versions": versions(),
             "loadavg": list(os.getloadavg()),
