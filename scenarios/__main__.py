@@ -108,6 +108,8 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--mismatch", type=_float, help="parameter error half-width X (%%, default 10)")
     x.add_argument("--per-interval", type=_positive_int, dest="per_interval", help="measurements per control interval (default 4)")
     x.add_argument("--first-seed", type=int, dest="first_seed", help="first seed (default 0)")
+    x.add_argument("--keep", action="store_true",
+                   help="keep the previous run's methods not named by --methods (same settings and plan required)")
     x.add_argument("--quiet", action="store_true", help="no progress output")
 
     r = sub.add_parser("readme", help="write results/README.md from the saved summaries",

@@ -19,7 +19,9 @@ and writes ``OUT/execution/NAME/``:
 * ``fan.png`` (the executed trajectories per method over the path and its 2ε tube) and
   ``errors.png`` (distributions of the largest and final errors and of the energy overhead).
 
-and ``OUT/execution/README.md``, a table over every scenario in ``OUT/execution``.
+and ``OUT/execution/README.md``, a table over every scenario in ``OUT/execution``. With
+``--keep`` a run repeats only the methods it names and keeps the others from the folder's
+previous run, when that run had the same settings and plan (:func:`kept_methods`).
 
 Methods: ``open_loop`` (the plan's fields played back by the coils, turned with the planned
 heading), ``open_loop_body`` (the field turned with the true heading at every instant, the
@@ -35,6 +37,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import math
 import os
+import shutil
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -439,9 +442,16 @@ def fan_figure(sc: Scenario, plan: Solution, fans: dict[str, list[np.ndarray]], 
         ax.set_xlim(c[0] - span / 2, c[0] + span / 2)
         ax.set_ylim(c[1] - span / 2, c[1] + span / 2)
     axes[0][0].legend(loc="best", fontsize=8)
-    fig.suptitle(f"{sc.name}: executed trajectories ({len(next(iter(success.values())))} draws per method; grey: 2ε = {TUBE_FACTOR * eps_um:g} μm band)", fontsize=10)
+    fig.suptitle(f"{sc.name}: executed trajectories ({_draws_label({m: len(v) for m, v in success.items()})}; grey: 2ε = {TUBE_FACTOR * eps_um:g} μm band)", fontsize=10)
     fig.tight_layout()
     return fig
+
+
+def _draws_label(n: dict[str, int]) -> str:
+    """"100 draws per method", or the draws of each method where they differ."""
+    if len(set(n.values())) == 1:
+        return f"{next(iter(n.values()))} draws per method"
+    return ", ".join(f"{m} {k} draws" for m, k in n.items())
 
 
 def _tube_band(ax: Any, p: np.ndarray, r: float) -> None:
@@ -479,7 +489,7 @@ def errors_figure(sc: Scenario, rows: dict[str, list[dict[str, Any]]], eps_um: f
     axes[2].set_ylabel("fraction of draws ≤ x")
     axes[2].grid(True, lw=0.3, alpha=0.5)
     axes[0].legend(fontsize=8)
-    fig.suptitle(f"{sc.name}: error and energy distributions ({len(next(iter(rows.values())))} draws per method)", fontsize=10)
+    fig.suptitle(f"{sc.name}: error and energy distributions ({_draws_label({m: len(v) for m, v in rows.items()})})", fontsize=10)
     fig.tight_layout()
     return fig
 
@@ -512,6 +522,67 @@ def _save_figure(fig: Figure, path: FsPath) -> None:
     os.replace(partial, path)
 
 
+# ---- keeping a previous run's methods -----------------------------------------------------------
+KEEP_PLAN_TOL: float = 1e-9
+"""Largest state difference (ℓ, rad) between a re-solved plan and the kept run's plan for the
+kept draws to count as executions of the same plan (Ipopt is deterministic: they agree to
+round-off or not at all)."""
+_INT_COLUMNS: tuple[str, ...] = ("seed", "replans", "replans_accepted")
+_STR_COLUMNS: tuple[str, ...] = ("scenario", "method", "status")
+
+
+def _comparable_settings(d: dict[str, Any]) -> dict[str, Any]:
+    """A settings dict without what may differ between the runs of one study (which methods
+    run, how many draws, on how many workers)."""
+    return {k: v for k, v in d.items() if k not in ("methods", "draws", "workers")}
+
+
+def _read_rows(folder: FsPath, methods: Sequence[str]) -> dict[str, list[dict[str, Any]]]:
+    """The draws.csv rows of ``methods`` with their fans, as run_scenario holds them."""
+    import csv
+
+    out: dict[str, list[dict[str, Any]]] = {m: [] for m in methods}
+    with open(folder / "draws.csv", newline="", encoding="utf-8") as fh:
+        for rec in csv.DictReader(fh):
+            if rec["method"] not in out:
+                continue
+            row: dict[str, Any] = {}
+            for c in DRAW_COLUMNS:
+                v = rec[c]
+                row[c] = v if c in _STR_COLUMNS else (int(v) if c in _INT_COLUMNS else (v == "1" if c == "success" else float(v)))
+            out[rec["method"]].append(row)
+    for m in methods:
+        fan = np.loadtxt(folder / f"fan_{m}.csv", delimiter=",", skiprows=1, ndmin=2)
+        for row in out[m]:
+            row["_fan"] = fan[fan[:, 0] == row["seed"], 1:]
+    return out
+
+
+def kept_methods(final: FsPath, settings: StudySettings, plan: Solution) -> tuple[list[str], dict[str, Any]]:
+    """The methods of the previous run in ``final`` that this run does not repeat, and that
+    run's summary. ValueError if that run used other settings (besides methods, draws and
+    workers) or another plan, whose draws could not be tabled with this run's."""
+    import json
+
+    path = final / "summary.json"
+    if not path.is_file():
+        return [], {}
+    old = json.loads(path.read_text(encoding="utf-8"))
+    if _comparable_settings(old["settings"]) != _comparable_settings(json.loads(to_json(settings.to_dict()))):
+        raise ValueError(f"--keep: {final} was run with other settings; run all methods again")
+    old_plan = Solution.load(final / "plan")
+    same = old_plan.Z.shape == plan.Z.shape and old_plan.H.shape == plan.H.shape
+    if same:
+        sc = plan.params.scales
+        dZ = np.abs(old_plan.Z - plan.Z)
+        dZ[:, :2] /= sc.length_um
+        dev = max(float(np.max(dZ)), float(np.max(np.abs(old_plan.H - plan.H))) / sc.field_mT)
+        same = dev <= KEEP_PLAN_TOL
+    if not same:
+        raise ValueError(f"--keep: the plan in {final} differs from the one solved now; run all methods again")
+    return [m for m in old["methods"] if m not in settings.methods], old
+
+
 # ---- the study --------------------------------------------------------------------------------
 @dataclass
 class ScenarioResult:
@@ -536,8 +607,13 @@ def run_scenario(
     pool: cf.Executor | None = None,
     progress: bool = True,
     log: Callable[[str], Any] = print,
+    keep: bool = False,
 ) -> ScenarioResult:
-    """Plan, check and execute one scenario; write ``out_root/execution/NAME/`` whole."""
+    """Plan, check and execute one scenario; write ``out_root/execution/NAME/`` whole.
+
+    With ``keep``, the methods of the previous run in that folder that ``settings.methods``
+    does not name are kept (their rows, fans and summaries), provided that run used the same
+    settings (besides methods, draws, workers) and the same plan (see :func:`kept_methods`)."""
     sc = scenario(name)
     eps = tube_radius_um(sc)
     final = FsPath(out_root) / "execution" / sc.name
@@ -548,8 +624,15 @@ def run_scenario(
         plan.stats.setdefault("path", sc.path.to_dict())
         plan.stats.setdefault("T_s", sc.T_s)
         plan.save(stage.dir / "plan")
+        kept, old = kept_methods(final, settings, Solution.load(stage.dir / "plan")) if keep else ([], {})
+        old_rows = _read_rows(final, kept) if kept else {}
+        if kept:
+            log(f"[{sc.name}] kept from the previous run (same settings and plan): {', '.join(kept)}")
         mpc_stem = None
-        mpc_info: dict[str, Any] = {}
+        mpc_info: dict[str, Any] = dict(old.get("mpc", {})) if "mpc" in kept else {}
+        if "mpc" in kept:
+            for suffix in (".csv", ".json"):
+                shutil.copy2(final / f"plan_mpc{suffix}", stage.dir / f"plan_mpc{suffix}")
         mpc_settings = settings
         if "mpc" in settings.methods:
             mpc_plan, fraction, tight_status = make_mpc_plan(sc, plan, settings.mpc)
@@ -593,31 +676,36 @@ def run_scenario(
                 f"{ms['final_error_um']['median']:.3g} um, energy overhead median {100 * ms['energy_overhead']['median']:.3g} %, "
                 f"{timing[method][0]:.1f} s wall"
             )
+        methods = [m for m in METHODS if m in settings.methods or m in kept]
+        rows.update(old_rows)
+        method_summaries = {m: (old["methods"][m] if m in kept else method_summary(rows[m], *timing[m])) for m in methods}
         summary = {
             "scenario": sc.to_dict(),
             "params": sc.params.to_dict(),
             "eps_um": eps,
             "success_radius_um": TUBE_FACTOR * eps,
-            "settings": settings.to_dict(),
+            "settings": {**settings.to_dict(), "methods": methods},
+            "draws_per_method": {m: len(rows[m]) for m in methods},
+            "kept_methods": kept,
             "plan": checks,
             "diffusion": diffusion_coefficients(sc.params, settings.execution.temperature_K),
             "thermal_number": thermal_number(sc.params, settings.execution.temperature_K),
-            "methods": {m: method_summary(rows[m], *timing[m]) for m in settings.methods},
+            "methods": method_summaries,
             "mpc": mpc_info,
             "wall_s": time.perf_counter() - t0,
             "versions": versions(),
             "loadavg": list(os.getloadavg()),
             "cpu_count": os.cpu_count(),
         }
-        all_rows = [r for m in settings.methods for r in rows[m]]
+        all_rows = [r for m in methods for r in rows[m]]
         atomic_write_text(stage.dir / "draws.csv", _csv(all_rows))
-        for m in settings.methods:
+        for m in methods:
             atomic_write_text(stage.dir / f"fan_{m}.csv", _fan_csv(rows[m]))
         _save_figure(
-            fan_figure(sc, plan, {m: [r["_fan"] for r in rows[m]] for m in settings.methods}, {m: [r["success"] for r in rows[m]] for m in settings.methods}, eps),
+            fan_figure(sc, plan, {m: [r["_fan"] for r in rows[m]] for m in methods}, {m: [r["success"] for r in rows[m]] for m in methods}, eps),
             stage.dir / "fan.png",
         )
-        _save_figure(errors_figure(sc, rows, eps), stage.dir / "errors.png")
+        _save_figure(errors_figure(sc, {m: rows[m] for m in methods}, eps), stage.dir / "errors.png")
         atomic_write_text(stage.dir / "summary.json", to_json(summary))
         stage.commit()
     except BaseException:
@@ -734,7 +822,7 @@ def cli(args: Any, log: Callable[[str], Any] = print) -> int:
         try:
             for n in names:
                 try:
-                    res = run_scenario(n, args.out, settings, pool=pool, progress=not quiet, log=say)
+                    res = run_scenario(n, args.out, settings, pool=pool, progress=not quiet, log=say, keep=bool(getattr(args, "keep", False)))
                 except PlanFailed as err:
                     log(f"[{n}] {err}")
                     status = 1
