@@ -725,11 +725,13 @@ def write_readme(out_root: FsPath) -> FsPath:
         "Written by `python -m scenarios execute` (do not edit by hand). Each draw executes the scenario's optimal plan on a true "
         "swimmer whose η, ξ, κ_j, M_i are off by up to ±X % (uniform), starting off the plan, measured with noise at every feedback "
         "time, with Brownian motion at 300 K (see the README, *Executing a plan*). *within 2ε*: the tracked point stays within twice "
-        "the tube radius of the path at every integration step (95 % Wilson interval); errors in μm; *energy*: executed ∫|H|²dt over "
-        "the plan's, median; *wall*: the method's draws on the worker pool.",
+        "the tube radius of the path at every integration step, k of n draws (95 % Wilson interval); a method may have fewer draws "
+        "than the others (MPC, whose Ipopt re-plans make a draw ~10 times dearer): its seeds are then the first n of theirs, so the "
+        "swimmers are the same; errors in μm; *energy overhead*: executed ∫|H|²dt over the plan's, minus 1; *wall*: the method's "
+        "draws on the worker pool (loaded machine).",
         "",
-        "| scenario | plan re-sim (μm) | lab growth (1/τ) | method | within 2ε | 95 % interval | final err median (μm) | final err p90 (μm) | max err median (μm) | energy overhead median | wall (s) | MPC re-plan CPU median (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| scenario | plan re-sim (μm) | lab growth (1/τ) | method | within 2ε | 95 % interval | final err median (μm) | final err p90 (μm) | max err median (μm) | energy overhead median | energy overhead p90 | wall (s) | MPC re-plan CPU median (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for d in sorted(p for p in root.iterdir() if (p / "summary.json").is_file()):
         s = json.loads((d / "summary.json").read_text(encoding="utf-8"))
@@ -740,7 +742,8 @@ def write_readme(out_root: FsPath) -> FsPath:
             lines.append(
                 f"| [{d.name}]({d.name}/) | {pl['resim_deviation_um']:.3g} | {pl['growth_open_lab_per_tau']:.3g} | {m} | "
                 f"{ms['successes']}/{ms['draws']} | {lo:.2f}–{hi:.2f} | {ms['final_error_um']['median']:.3g} | {ms['final_error_um']['p90']:.3g} | "
-                f"{ms['max_error_um']['median']:.3g} | {100 * ms['energy_overhead']['median']:+.2f} % | {ms['wall_s_total']:.0f} | "
+                f"{ms['max_error_um']['median']:.3g} | {100 * ms['energy_overhead']['median']:+.2f} % | {100 * ms['energy_overhead']['p90']:+.2f} % | "
+                f"{ms['wall_s_total']:.0f} | "
                 f"{'–' if rp is None else f'{rp:.2f}'} |"
             )
     lines.append("")
