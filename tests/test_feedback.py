@@ -407,3 +407,36 @@ def test_a_draw_is_a_pure_function_of_its_arguments(tmp_path, plan):
     err = ex.tracking_error_um(ctx.sc.path)
     assert a["max_error_um"] == float(err.max()) and a["final_error_um"] == float(err[-1])
     assert a["success"] == (ex.status == "completed" and err.max() <= TUBE_FACTOR * 0.5)
+
+
+def test_keep_reads_back_the_previous_run_and_refuses_another(tmp_path, plan):
+    """--keep: the rows and fans of a previous run are read back as written (draws.csv holds
+    9 significant digits, hence rel 1e-8), and a run with other settings or another plan is
+    refused rather than tabled with it."""
+    import json
+
+    from ocp.solution import Solution, to_json
+    from scenarios.execute import StudySettings, _csv, _fan_csv, _read_rows, kept_methods, run_draws
+
+    plan.save(tmp_path / "plan")
+    st = StudySettings(draws=2, methods=("tvlqr",))
+    rows = run_draws("circle", "tvlqr", [3, 4], st, str(tmp_path / "plan"))
+    (tmp_path / "draws.csv").write_text(_csv(rows), encoding="utf-8")
+    (tmp_path / "fan_tvlqr.csv").write_text(_fan_csv(rows), encoding="utf-8")
+    (tmp_path / "summary.json").write_text(to_json({"settings": st.to_dict(), "methods": {"tvlqr": {}}}), encoding="utf-8")
+    same = Solution.load(tmp_path / "plan")
+    kept, old = kept_methods(tmp_path, StudySettings(draws=1, methods=("mpc",), workers=1), same)
+    assert kept == ["tvlqr"] and old["settings"] == json.loads(to_json(st.to_dict()))
+    assert kept_methods(tmp_path, StudySettings(methods=("tvlqr",)), same)[0] == []  # re-run, nothing kept
+    back = _read_rows(tmp_path, ["tvlqr"])["tvlqr"]
+    for a, b in zip(rows, back):
+        for key in ("seed", "status", "success", "replans"):
+            assert a[key] == b[key]
+        for key in ("max_error_um", "final_error_um", "energy_mT2_s", "energy_overhead"):
+            assert b[key] == pytest.approx(a[key], rel=1e-8)
+        assert b["_fan"] == pytest.approx(a["_fan"], rel=1e-8, abs=1e-12)
+    with pytest.raises(ValueError, match="other settings"):
+        kept_methods(tmp_path, StudySettings(methods=("mpc",), per_interval=2), same)
+    other = replace(same, H=same.H * (1.0 + 1e-6))
+    with pytest.raises(ValueError, match="plan"):
+        kept_methods(tmp_path, StudySettings(methods=("mpc",)), other)
