@@ -30,6 +30,7 @@ results: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m scenarios compare line --out results --quiet || test $$? -eq 3
 	MPLBACKEND=Agg $(PY) -m scenarios compare circle --out results --quiet || test $$? -eq 3
 	MPLBACKEND=Agg $(PY) -m scenarios controllability --out results --quiet
+	MPLBACKEND=Agg $(PY) -m scenarios execute --out results --quiet
 	$(PY) -m scenarios readme --out results
 
 regression-update: $(STAMP)
@@ -38,3 +39,4 @@ regression-update: $(STAMP)
 bench: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m benchmarks
 	MPLBACKEND=Agg $(PY) -m benchmarks --longrange
+	MPLBACKEND=Agg $(PY) -m benchmarks execution

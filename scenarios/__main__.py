@@ -1,4 +1,4 @@
-"""Command line: ``python -m scenarios {list,solve,compare,controllability,readme,gaits,regression}``.
+"""Command line: ``python -m scenarios {list,solve,compare,controllability,readme,gaits,execute,regression}``.
 
 Exit status: 0 success (every optimal control verified); 1 a solver failed (Ipopt's status
 on one line); 2 bad input (the bad value named); 3 a plan was solved but not verified (its
@@ -144,6 +144,22 @@ def build_parser() -> argparse.ArgumentParser:
     gp.add_argument("--speed-curve", action="store_true", help="also the fastest gait and sinusoid against Hmax")
     gp.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
 
+    x = sub.add_parser(
+        "execute",
+        parents=common,
+        help="execute plans on perturbed, noisy swimmers: open loop, TVLQR, MPC (Monte Carlo)",
+        description="Plan each scenario, then execute the plan on drawn true swimmers; writes OUT/execution/NAME/.",
+    )
+    x.add_argument("names", nargs="*", help="scenarios (default: circle, rescue_line, circle_alpha0_0.1)")
+    x.add_argument("--draws", type=_positive_int, help="draws per scenario and method (default 100)")
+    x.add_argument("--methods", help="comma-separated: open_loop,open_loop_body,tvlqr,mpc (default all)")
+    x.add_argument("--workers", type=_positive_int, help="worker processes (default 2)")
+    x.add_argument("--mismatch", type=_float, help="parameter error half-width X (%%, default 10)")
+    x.add_argument("--per-interval", type=_positive_int, dest="per_interval", help="measurements per control interval (default 4)")
+    x.add_argument("--first-seed", type=int, dest="first_seed", help="first seed (default 0)")
+    x.add_argument("--keep", action="store_true",
+                   help="keep the previous run's methods not named by --methods (same settings and plan required)")
+
     g = sub.add_parser("regression", help="recompute the regression values",
                        description="Recompute Ipopt objectives per scenario and mode; --update writes tests/regression/.")
     g.add_argument("--update", action="store_true", help="write tests/regression/NAME.json")
@@ -269,6 +285,13 @@ def _cmd_gaits(args: argparse.Namespace) -> int:
     return cmd_gaits(args)
 
 
+def _cmd_execute(args: argparse.Namespace) -> int:
+    from scenarios.execute import cli
+
+    _check_out(args.out)
+    return cli(args)
+
+
 def _cmd_regression(args: argparse.Namespace) -> int:
     from scenarios.regression import run_regression
 
@@ -295,6 +318,7 @@ def main(argv: list[str] | None = None) -> int:
         "controllability": lambda: _cmd_controllability(args),
         "readme": lambda: _cmd_readme(args),
         "gaits": lambda: _cmd_gaits(args),
+        "execute": lambda: _cmd_execute(args),
         "regression": lambda: _cmd_regression(args),
     }[args.command]
     try:
