@@ -1,0 +1,279 @@
+"""What one cell of a sweep computes: the cell kinds and the pure cell function.
+
+A cell is one scenario (a base scenario with the sweep's overrides applied, validated before
+anything runs) and a list of kinds to compute on it. :func:`run_cell` is a pure function of
+its :class:`CellTask`: it builds the swimmer model once, runs each kind in order and returns
+one row (a flat dict of plain values: the kinds' columns prefixed ``KIND.``, the cell's
+status, wall and CPU time, and which worker ran it).
+
+A kind is one :class:`CellKind`: a function of a :class:`CellContext` returning its columns
+(physical units, as in the rest of the package), the list of those columns (so that failed
+cells have the same schema) and the column a figure minimises. The built-in kinds are
+``explicit`` (the paper's explicit tracking), ``ocp`` (the energy-optimal steering, warm
+started as the scenario says) and ``kalman`` (the Π₂ Kalman singular values of the
+linearisation at rest, from :mod:`ocp.linear`). A new kind (a gait, a long-range plan) is one
+function and one entry of :data:`KINDS`; a kind that needs settings of its own reads them
+from a top-level table of the cell's data named by ``CellKind.table``, which is kept out of
+the scenario.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import socket
+import sys
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from functools import cached_property
+from types import MappingProxyType
+from typing import Any
+
+from models.swimmer import SwimmerModel
+from ocp.problem import Problem
+from ocp.solution import Solution
+from ocp.solver import INTERRUPTED_STATUS, solve
+from scenarios.registry import Scenario, scenario_from_dict
+
+RESIM_AGREE_ELL: float = 1e-3
+"""A collocation optimum counts as re-simulated within tolerance when CVODES, fed its
+fields, stays within this distance (units ℓ) of the planned trajectory: the accuracy the
+default grid was chosen for (see ocp.collocation.Grid and the README)."""
+CELL_OK: str = "ok"
+"""``cell_status`` of a cell whose kinds all ran (whatever their solvers reported)."""
+CELL_FAILED: str = "failed"
+"""``cell_status`` of a cell that raised, or whose workers died while running it."""
+
+
+@dataclass
+class CellContext:
+    """What the kinds of one cell share: its data and, built once on first use, the
+    scenario, the optimal-control problem, the swimmer model and the explicit solution.
+
+    Attributes:
+        name: the base scenario's name.
+        data: the cell's data (the scenario's TOML content with the overrides applied).
+        source: where the data came from (for error messages).
+        kind_tables: top-level tables owned by kinds, kept out of the scenario.
+    """
+
+    name: str
+    data: dict[str, Any]
+    source: str
+    kind_tables: frozenset[str] = frozenset()
+
+    def settings(self, table: str) -> dict[str, Any]:
+        """The top-level table ``table`` of the cell's data ({} when absent)."""
+        value = self.data.get(table, {})
+        return dict(value) if isinstance(value, Mapping) else {}
+
+    @cached_property
+    def scenario(self) -> Scenario:
+        """The validated scenario (ScenarioError naming the bad key or value otherwise)."""
+        data = {k: v for k, v in self.data.items() if k not in self.kind_tables}
+        return scenario_from_dict(self.name, data, self.source)
+
+    @cached_property
+    def problem(self) -> Problem:
+        """The scenario's optimal-control problem (it owns the one model of the cell)."""
+        return self.scenario.problem()
+
+    @property
+    def model(self) -> SwimmerModel:
+        """The swimmer's CasADi Functions, built once per cell."""
+        return self.problem.model
+
+    @cached_property
+    def explicit(self) -> Solution:
+        """The explicit method on the scenario (also the ocp's warm start)."""
+        return self.scenario.explicit_solution(self.model)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Ship the validated scenario, not the model or solutions: the worker builds those.
+        state = {k: self.__dict__[k] for k in ("name", "data", "source", "kind_tables")}
+        if "scenario" in self.__dict__:
+            state["scenario"] = self.__dict__["scenario"]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+
+
+KindRun = Callable[[CellContext], dict[str, Any]]
+KindCheck = Callable[[CellContext], None]
+
+
+def check_scenario(ctx: CellContext) -> None:
+    """The default check of a kind: the cell's scenario validates."""
+    ctx.scenario  # noqa: B018 (building it is the check)
+
+
+@dataclass(frozen=True)
+class CellKind:
+    """One thing a cell can compute.
+
+    Attributes:
+        name: the kind's name in sweep files (``compute = [...]``) and its column prefix.
+        run: the computation; returns a dict with (a subset of) ``columns``.
+        columns: the kind's columns (without prefix), in table order.
+        check: validation before anything runs (raises ValueError naming the bad value).
+        metric: the column a figure shows and minimises ("" for none).
+        ok: boolean columns that must all be true for the metric to count as a result.
+        table: a top-level table of the cell's data holding the kind's own settings,
+            kept out of the scenario ("" for none).
+    """
+
+    name: str
+    run: KindRun
+    columns: tuple[str, ...]
+    check: KindCheck = check_scenario
+    metric: str = ""
+    ok: tuple[str, ...] = ()
+    table: str = ""
+
+
+# ---- the built-in kinds -------------------------------------------------------------------
+EXPLICIT_COLUMNS: tuple[str, ...] = (
+    "status", "success", "t_end_s", "energy_mT2_s", "max_field_mT", "max_tracking_error_um", "min_D",
+)
+OCP_COLUMNS: tuple[str, ...] = (
+    "status", "success", "return_status", "objective", "energy_mT2_s", "max_field_mT", "min_D",
+    "max_tracking_error_um", "resim_error_um", "resim_agrees", "iterations", "wall_time_s", "init", "hint",
+)
+KALMAN_COLUMNS: tuple[str, ...] = ("rank", "sigma1", "sigma2")
+
+
+def explicit_cell(ctx: CellContext) -> dict[str, Any]:
+    """The paper's explicit method: where it stops, its energy, peak field and min D."""
+    s = ctx.explicit.summary()
+    return {k: s.get(k) for k in EXPLICIT_COLUMNS}
+
+
+def ocp_cell(ctx: CellContext) -> dict[str, Any]:
+    """The energy-optimal steering with the scenario's settings (``ocp.solver.solve``),
+    warm-started from the explicit method when the scenario says ``init = "explicit"``."""
+    sc = ctx.scenario
+    settings = sc.ocp
+    init: Any = ctx.explicit if settings.init == "explicit" else settings.init
+    sol = solve(ctx.problem, settings.grid, init=init, ipopt=sc.ipopt(settings))
+    if sol.status == INTERRUPTED_STATUS:  # Ctrl-C in a serial run: not a result
+        raise KeyboardInterrupt
+    s = sol.summary()
+    err_ell = s.get("resim_error_ell")
+    out = {k: s.get(k) for k in OCP_COLUMNS if k in s}
+    out.update(
+        {
+            "return_status": sol.stats.get("return_status"),
+            "resim_agrees": bool(err_ell is not None and err_ell <= RESIM_AGREE_ELL),
+            "init": sol.stats.get("init"),
+            "hint": sol.stats.get("hint", ""),
+        }
+    )
+    return out
+
+
+def kalman_cell(ctx: CellContext) -> dict[str, Any]:
+    """Π₂ Kalman rank and singular values at rest (dimensionless, unit-normalised columns
+    of K; see :mod:`ocp.linear`) of the cell's swimmer."""
+    from ocp.linear import linear_system  # here: it loads cvxpy, seconds that other kinds need not pay
+
+    lin = linear_system(ctx.model)
+    s = lin.kalman_singular_values
+    return {"rank": int(lin.kalman_rank), "sigma1": float(s[0]), "sigma2": float(s[1])}
+
+
+KINDS: Mapping[str, CellKind] = MappingProxyType(
+    {
+        k.name: k
+        for k in (
+            CellKind("explicit", explicit_cell, EXPLICIT_COLUMNS, metric="energy_mT2_s", ok=("success",)),
+            CellKind("ocp", ocp_cell, OCP_COLUMNS, metric="energy_mT2_s", ok=("success", "resim_agrees")),
+            CellKind("kalman", kalman_cell, KALMAN_COLUMNS),
+        )
+    }
+)
+"""The cell kinds by name."""
+
+
+# ---- the cell function ----------------------------------------------------------------------
+META_COLUMNS: tuple[str, ...] = ("wall_time_s", "cpu_time_s", "worker", "worker_pid", "host", "finished_at")
+"""Columns every row has after the kinds' (s, s, worker address, pid, host, UTC time)."""
+
+
+@dataclass(frozen=True)
+class CellTask:
+    """Everything a worker needs for one cell (picklable; kinds travel by reference, or by
+    value when they are local functions)."""
+
+    key: str
+    context: CellContext
+    kinds: tuple[CellKind, ...] = field(default_factory=tuple)
+
+
+def kind_columns(kinds: tuple[CellKind, ...]) -> list[str]:
+    """The prefixed columns of ``kinds``, in order."""
+    return [f"{k.name}.{c}" for k in kinds for c in k.columns]
+
+
+def _worker_address() -> str:
+    """The Dask worker's address, or "serial" outside a worker (Dask is never imported here
+    just to find out: a serial run does not load it)."""
+    dist = sys.modules.get("distributed")
+    if dist is None:
+        return "serial"
+    try:
+        return str(dist.get_worker().address)
+    except ValueError:
+        return "serial"
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def run_cell(task: CellTask) -> dict[str, Any]:
+    """Run the kinds of one cell; the row (see the module docstring).
+
+    An exception in a kind makes the row ``cell_status = "failed"`` with the exception on
+    one line in ``error``; KeyboardInterrupt propagates (an interrupted cell has no row).
+    """
+    t0, c0 = time.perf_counter(), time.thread_time()
+    row: dict[str, Any] = {"key": task.key, "cell_status": CELL_OK, "error": ""}
+    try:
+        for kind in task.kinds:
+            out = kind.run(task.context)
+            row.update({f"{kind.name}.{c}": out.get(c) for c in kind.columns})
+    except KeyboardInterrupt:
+        raise
+    except Exception as exc:  # a cell's failure is data: record it, the sweep goes on
+        row["cell_status"] = CELL_FAILED
+        row["error"] = _one_line(exc)
+    row.update(
+        {
+            "wall_time_s": time.perf_counter() - t0,
+            "cpu_time_s": time.thread_time() - c0,
+            "worker": _worker_address(),
+            "worker_pid": os.getpid(),
+            "host": socket.gethostname(),
+            "finished_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds"),
+        }
+    )
+    return row
+
+
+def failed_row(key: str, reason: str) -> dict[str, Any]:
+    """The row of a cell that produced none (its workers died, or it was lost)."""
+    return {
+        "key": key,
+        "cell_status": CELL_FAILED,
+        "error": reason,
+        "finished_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds"),
+    }
+
+
+def warm_up() -> int:
+    """Import what the cells need (run once on each worker before the first cell, so the
+    first cells do not pay the imports); returns the worker's pid."""
+    return os.getpid()

@@ -1,0 +1,504 @@
+"""Sweep files: a base scenario, axes of overrides, what to compute; expanded into cells.
+
+A sweep file is TOML::
+
+    description = "Energy against the rest angle, four scenarios"
+    base = ["line", "circle"]          # one scenario (name or .toml path, relative to this
+                                       # file) or a list: the "scenario" axis
+    compute = ["explicit", "ocp"]      # cell kinds (scenarios.sweep_cells.KINDS)
+
+    [set]                              # overrides applied to every cell
+    "ocp.N" = 40
+
+    [axes]                             # the outer product of these, in this order
+    "swimmer.alpha0_rad" = { start = -170, stop = 170, step = 10, unit = "deg", exclude = [0] }
+    "ocp.eps_um" = [0.25, 0.5, 1.0]
+    "ocp.hmax_mT" = { start = 5, stop = 500, num = 5, spacing = "log" }
+
+Keys are dotted paths into the scenario's file (``T_s``, ``theta0_rad``, ``swimmer.FIELD``,
+``path.FIELD``, ``explicit.FIELD``, ``ocp.FIELD``; see :mod:`scenarios.registry`), plus
+``swimmer.alpha0_rad``, the last rest angle (the paper's α0). Quoted (``"ocp.N" = …``) or as
+TOML dotted keys (``ocp.N = …``), the same. An axis is a non-empty list of distinct values or
+a range: ``start``, ``stop`` and either ``step`` (stop − start a whole number of steps, both
+ends included) or ``num`` (points, ``spacing = "linear"`` or ``"log"``); ``exclude`` drops
+values of the range, ``unit = "deg"`` (keys ending in ``_rad`` only) gives start, stop, step
+and exclude in degrees.
+
+Every cell is validated before anything runs; an error (a :class:`SweepSpecError`, a
+ValueError) names the file, the key and the value. Each cell is keyed by a hash of its
+resolved data, the kinds it computes and the package's version.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import hashlib
+import itertools
+import json
+import math
+import tomllib
+from dataclasses import dataclass, fields
+from importlib import metadata, resources
+from pathlib import Path as FsPath
+from typing import Any
+
+from models.params import SwimmerParams
+from ocp.explicit import ExplicitOptions
+from scenarios import registry
+from scenarios.sweep_cells import KINDS, CellContext, CellKind
+
+PACKAGE: str = "microswimmer-ocp"
+"""The distribution whose version enters every cell's key."""
+KEY_HEX_DIGITS: int = 16
+"""Length of a cell key (hex digits of SHA-256)."""
+SPEC_KEYS: frozenset[str] = frozenset({"description", "base", "compute", "set", "axes"})
+RANGE_KEYS: frozenset[str] = frozenset({"start", "stop", "step", "num", "spacing", "unit", "exclude"})
+SPACINGS: tuple[str, ...] = ("linear", "log")
+RANGE_REL_TOL: float = 1e-9
+"""Relative tolerance of "a whole number of steps" and of matching excluded values
+(far above the rounding of start + k·step, far below any step a user means)."""
+ALPHA0_KEY: str = "swimmer.alpha0_rad"
+"""Alias of the last rest angle, swimmer.rest_angles_rad[-1] (rad)."""
+SCENARIO_AXIS: str = "scenario"
+"""Name of the axis (and column) of the base scenario."""
+BUILTIN_SWEEPS: str = "data/sweeps"
+"""Folder of the built-in sweep files inside the scenarios package."""
+_SCALAR_TOP: frozenset[str] = frozenset({"T_s", "theta0_rad", "description"})
+_TABLE_FIELDS: dict[str, frozenset[str]] = {
+    "swimmer": frozenset(
+        {"length_um", "eta_N_s_per_m2", "xi_N_s_per_m2", "magnetization_A_um2", "stiffness_N_um", "rest_angles_rad",
+         "alpha0_rad"}
+    ),
+    "explicit": frozenset(f.name for f in fields(ExplicitOptions)),
+    "ocp": registry.PROBLEM_KEYS | registry.GRID_KEYS | registry.RUN_KEYS,
+}
+
+
+class SweepSpecError(ValueError):
+    """A sweep file that cannot be run; the message names the file, key and value."""
+
+
+def package_version() -> str:
+    """The installed version of the package (part of every cell's key)."""
+    try:
+        return metadata.version(PACKAGE)
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One axis: a dotted key and its values (in the units of the scenario files)."""
+
+    key: str
+    values: tuple[Any, ...]
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One cell: its key, base scenario, the axis values that define it and its data."""
+
+    index: int
+    key: str
+    base: str
+    assignments: tuple[tuple[str, Any], ...]
+    data_json: str
+
+    @property
+    def data(self) -> dict[str, Any]:
+        """The resolved scenario data (a fresh dict)."""
+        return json.loads(self.data_json)
+
+    def label(self) -> str:
+        """``base key=value …`` (for progress lines and messages)."""
+        parts = [self.base] + [f"{k}={_short(v)}" for k, v in self.assignments]
+        return " ".join(parts)
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A parsed sweep file, its cells expanded (not yet validated: see :func:`validate`).
+
+    ``bases`` are the base scenarios' names and ``base_data`` their files' data (canonical
+    JSON), in the same order."""
+
+    name: str
+    description: str
+    source: str
+    text: str
+    bases: tuple[str, ...]
+    base_data: tuple[str, ...]
+    kinds: tuple[CellKind, ...]
+    fixed: tuple[tuple[str, Any], ...]
+    axes: tuple[Axis, ...]
+    cells: tuple[Cell, ...]
+
+    @property
+    def axis_keys(self) -> tuple[str, ...]:
+        """Column names of the axes: "scenario", then the [axes] keys."""
+        return (SCENARIO_AXIS, *(a.key for a in self.axes))
+
+
+def _short(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, (list, tuple)):
+        return "[" + ",".join(_short(x) for x in v) + "]"
+    return str(v)
+
+
+def canonical_json(obj: Any) -> str:
+    """Deterministic JSON (sorted keys, no spaces, floats as Python's shortest repr)."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False, ensure_ascii=True)
+
+
+def cell_key(base: str, data: dict[str, Any], kinds: tuple[str, ...], version: str) -> str:
+    """Hash of what defines a cell's row: base name, resolved data, kinds, package version."""
+    blob = canonical_json({"base": base, "data": data, "kinds": list(kinds), "version": version})
+    return hashlib.sha256(blob.encode("utf-8")).hexdigest()[:KEY_HEX_DIGITS]
+
+
+# ---- parsing ------------------------------------------------------------------------------
+def _flatten(src: str, table: dict[str, Any], where: str, prefix: str = "") -> list[tuple[str, Any]]:
+    """Dotted keys of a table: nested tables are walked, except ranges (tables with "start")."""
+    out: list[tuple[str, Any]] = []
+    for k, v in table.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict) and "start" not in v:
+            if not v:
+                raise SweepSpecError(f"{src}: [{where}] {key!r} is an empty table")
+            out += _flatten(src, v, where, key + ".")
+        else:
+            out.append((key, v))
+    return out
+
+
+def _check_key(src: str, where: str, key: str, kind_tables: frozenset[str]) -> None:
+    parts = key.split(".")
+    top = parts[0]
+    if top == SCENARIO_AXIS and len(parts) == 1:
+        raise SweepSpecError(f"{src}: [{where}] {key!r}: give the scenarios as base = [...]")
+    if top in kind_tables:
+        if len(parts) < 2:
+            raise SweepSpecError(f"{src}: [{where}] {key!r} must name a field, e.g. {top}.FIELD")
+        return
+    if top in _SCALAR_TOP:
+        if len(parts) != 1:
+            raise SweepSpecError(f"{src}: [{where}] {key!r}: {top} is a number, not a table")
+        return
+    if top == "path":
+        if len(parts) != 2:
+            raise SweepSpecError(f"{src}: [{where}] {key!r} must be path.FIELD")
+        return
+    if top in _TABLE_FIELDS:
+        if len(parts) != 2:
+            raise SweepSpecError(f"{src}: [{where}] {key!r} must be {top}.FIELD")
+        if parts[1] not in _TABLE_FIELDS[top]:
+            close = difflib.get_close_matches(parts[1], sorted(_TABLE_FIELDS[top]), n=3, cutoff=0.5)
+            hint = f"; did you mean {', '.join(f'{top}.{c}' for c in close)}?" if close else ""
+            raise SweepSpecError(
+                f"{src}: [{where}] unknown key {key!r}{hint} (fields of {top}: {', '.join(sorted(_TABLE_FIELDS[top]))})"
+            )
+        return
+    known = sorted(_SCALAR_TOP | set(_TABLE_FIELDS) | {"path"} | set(kind_tables))
+    raise SweepSpecError(f"{src}: [{where}] unknown key {key!r} (its first part must be one of {', '.join(known)})")
+
+
+def _number(src: str, where: str, name: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise SweepSpecError(f"{src}: [{where}] {name} must be a finite number, got {v!r}")
+    return float(v)
+
+
+def _expand_range(src: str, key: str, spec: dict[str, Any]) -> tuple[float, ...]:
+    where = f"axes] [{key!r}"
+    unknown = set(spec) - RANGE_KEYS
+    if unknown:
+        raise SweepSpecError(f"{src}: axis {key!r}: unknown range key(s) {sorted(unknown)}; allowed: {sorted(RANGE_KEYS)}")
+    for req in ("start", "stop"):
+        if req not in spec:
+            raise SweepSpecError(f"{src}: axis {key!r}: a range needs {req!r}")
+    start = _number(src, where, "start", spec["start"])
+    stop = _number(src, where, "stop", spec["stop"])
+    has_step, has_num = "step" in spec, "num" in spec
+    if has_step == has_num:
+        raise SweepSpecError(f"{src}: axis {key!r}: give exactly one of 'step' and 'num', got {sorted(set(spec) & {'step', 'num'})}")
+    spacing = spec.get("spacing", "linear")
+    if spacing not in SPACINGS:
+        raise SweepSpecError(f"{src}: axis {key!r}: spacing must be one of {SPACINGS}, got {spacing!r}")
+    unit = spec.get("unit", "")
+    if unit not in ("", "rad", "deg"):
+        raise SweepSpecError(f"{src}: axis {key!r}: unit must be 'deg' or 'rad', got {unit!r}")
+    if unit and not key.endswith("_rad"):
+        raise SweepSpecError(f"{src}: axis {key!r}: 'unit' is only for keys ending in _rad, got unit = {unit!r}")
+    if has_step:
+        if spacing != "linear":
+            raise SweepSpecError(f"{src}: axis {key!r}: 'step' goes with linear spacing, got spacing = {spacing!r}")
+        step = _number(src, where, "step", spec["step"])
+        if step == 0 or (stop - start) * step < 0:
+            raise SweepSpecError(f"{src}: axis {key!r}: step = {step!r} does not lead from start = {start!r} to stop = {stop!r}")
+        n_steps = (stop - start) / step
+        k = round(n_steps)
+        if abs(n_steps - k) > RANGE_REL_TOL * max(1.0, abs(n_steps)):
+            raise SweepSpecError(
+                f"{src}: axis {key!r}: stop - start = {stop - start!r} is not a whole number of steps of {step!r}"
+            )
+        values = [start + i * step for i in range(k + 1)]
+        scale = abs(step)
+    else:
+        num = spec["num"]
+        if isinstance(num, bool) or not isinstance(num, int) or num < 1:
+            raise SweepSpecError(f"{src}: axis {key!r}: num must be a positive integer, got {num!r}")
+        if num == 1 and start != stop:
+            raise SweepSpecError(f"{src}: axis {key!r}: num = 1 needs start = stop, got {start!r} and {stop!r}")
+        if spacing == "log":
+            if start <= 0 or stop <= 0:
+                raise SweepSpecError(f"{src}: axis {key!r}: log spacing needs positive start and stop, got {start!r}, {stop!r}")
+            la, lb = math.log(start), math.log(stop)
+            values = [start] + [math.exp(la + (lb - la) * i / (num - 1)) for i in range(1, num - 1)] + ([stop] if num > 1 else [])
+        else:
+            values = [start] + [start + (stop - start) * i / (num - 1) for i in range(1, num - 1)] + ([stop] if num > 1 else [])
+        scale = abs(stop - start) / max(num - 1, 1)
+    exclude = spec.get("exclude", [])
+    if not isinstance(exclude, list):
+        raise SweepSpecError(f"{src}: axis {key!r}: exclude must be a list, got {exclude!r}")
+    tol = RANGE_REL_TOL * max(scale, max((abs(v) for v in values), default=1.0))
+    for e in exclude:
+        ev = _number(src, where, "exclude", e)
+        hits = [v for v in values if abs(v - ev) <= tol]
+        if not hits:
+            raise SweepSpecError(f"{src}: axis {key!r}: excluded value {e!r} is not a point of the range")
+        values = [v for v in values if abs(v - ev) > tol]
+    if unit == "deg":
+        values = [math.radians(v) for v in values]
+    if not values:
+        raise SweepSpecError(f"{src}: axis {key!r} is empty (every point excluded)")
+    return tuple(values)
+
+
+def _axis_values(src: str, key: str, value: Any) -> tuple[Any, ...]:
+    if isinstance(value, dict):
+        return _expand_range(src, key, value)
+    if not isinstance(value, list):
+        raise SweepSpecError(f"{src}: axis {key!r} must be a list of values or a range table, got {value!r}")
+    if not value:
+        raise SweepSpecError(f"{src}: axis {key!r} is empty")
+    seen: list[Any] = []
+    for v in value:
+        if isinstance(v, float) and not math.isfinite(v):
+            raise SweepSpecError(f"{src}: axis {key!r}: value {v!r} is not finite")
+        if v in seen:
+            raise SweepSpecError(f"{src}: axis {key!r}: value {v!r} appears twice")
+        seen.append(v)
+    return tuple(tuple(v) if isinstance(v, list) else v for v in value)
+
+
+def _plain(v: Any) -> Any:
+    return list(v) if isinstance(v, tuple) else v
+
+
+def apply_override(data: dict[str, Any], key: str, value: Any) -> None:
+    """Set the dotted ``key`` of a scenario's data to ``value`` (in place)."""
+    value = _plain(value)
+    if key == ALPHA0_KEY:
+        swimmer = data.setdefault("swimmer", {})
+        if not isinstance(swimmer, dict):
+            raise SweepSpecError(f"[swimmer] must be a table, got {swimmer!r}")
+        rests = list(swimmer.get("rest_angles_rad", SwimmerParams().rest_angles_rad))
+        if not rests:
+            raise SweepSpecError(f"{ALPHA0_KEY}: the swimmer has no joint (rest_angles_rad = {rests!r})")
+        rests[-1] = value
+        swimmer["rest_angles_rad"] = rests
+        return
+    parts = key.split(".")
+    node = data
+    for p in parts[:-1]:
+        nxt = node.setdefault(p, {})
+        if not isinstance(nxt, dict):
+            raise SweepSpecError(f"{key!r}: {p} is not a table in the base scenario (it is {nxt!r})")
+        node = nxt
+    node[parts[-1]] = value
+
+
+def _kind_list(src: str, value: Any) -> tuple[CellKind, ...]:
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, list) or not value:
+        raise SweepSpecError(f"{src}: compute must be a non-empty list of kinds ({', '.join(KINDS)}), got {value!r}")
+    out: list[CellKind] = []
+    for k in value:
+        if not isinstance(k, str) or k not in KINDS:
+            close = difflib.get_close_matches(str(k), list(KINDS), n=2, cutoff=0.5)
+            hint = f"; did you mean {', '.join(close)}?" if close else ""
+            raise SweepSpecError(f"{src}: compute: unknown kind {k!r}{hint} (known: {', '.join(KINDS)})")
+        if KINDS[k] in out:
+            raise SweepSpecError(f"{src}: compute: kind {k!r} appears twice")
+        out.append(KINDS[k])
+    return tuple(out)
+
+
+def _load_base(src: str, folder: FsPath, name: Any) -> tuple[str, dict[str, Any], str]:
+    """(scenario name, its file's data, where it came from) of a base entry."""
+    if not isinstance(name, str) or not name:
+        raise SweepSpecError(f"{src}: base entries must be scenario names or .toml paths, got {name!r}")
+    if name.endswith(".toml"):
+        p = FsPath(name) if FsPath(name).is_absolute() else folder / name
+        try:
+            return p.stem, tomllib.loads(p.read_text(encoding="utf-8")), str(p)
+        except FileNotFoundError:
+            raise SweepSpecError(f"{src}: base scenario file {str(p)!r} does not exist") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+            raise SweepSpecError(f"{src}: base scenario file {str(p)!r} is not valid TOML: {err}") from None
+    known = registry.names()
+    if name not in known:
+        close = difflib.get_close_matches(name, known, n=3, cutoff=0.4)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise SweepSpecError(f"{src}: base: unknown scenario {name!r}{hint} (known: {', '.join(known)})")
+    entry = resources.files("scenarios").joinpath("data", f"{name}.toml")
+    return name, tomllib.loads(entry.read_text(encoding="utf-8")), f"scenarios/data/{name}.toml"
+
+
+def builtin_names() -> list[str]:
+    """Names of the built-in sweep files."""
+    folder = resources.files("scenarios").joinpath(BUILTIN_SWEEPS)
+    return sorted(e.name[: -len(".toml")] for e in folder.iterdir() if e.name.endswith(".toml"))
+
+
+def resolve_spec_path(name_or_path: str) -> FsPath:
+    """The sweep file of a built-in name or a path (SweepSpecError when neither)."""
+    p = FsPath(name_or_path)
+    if name_or_path.endswith(".toml") or p.exists():
+        if not p.is_file():
+            raise SweepSpecError(f"sweep file {name_or_path!r} does not exist")
+        return p
+    known = builtin_names()
+    if name_or_path not in known:
+        close = difflib.get_close_matches(name_or_path, known, n=3, cutoff=0.4)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise SweepSpecError(f"unknown sweep {name_or_path!r}{hint} (built in: {', '.join(known)}; or give a .toml path)")
+    return FsPath(str(resources.files("scenarios").joinpath(BUILTIN_SWEEPS, f"{name_or_path}.toml")))
+
+
+def load_spec(name_or_path: str) -> SweepSpec:
+    """Parse a sweep file and expand its cells (SweepSpecError on any bad entry)."""
+    path = resolve_spec_path(name_or_path)
+    try:
+        text = path.read_text(encoding="utf-8")
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise SweepSpecError(f"{path}: not valid TOML: {err}") from None
+    except UnicodeDecodeError as err:
+        raise SweepSpecError(f"{path}: not a UTF-8 text file: {err}") from None
+    except OSError as err:
+        raise SweepSpecError(f"sweep file {str(path)!r} cannot be read: {err.strerror or err}") from None
+    return spec_from_dict(path.stem, raw, str(path), text, path.parent)
+
+
+def spec_from_dict(name: str, raw: dict[str, Any], src: str, text: str = "", folder: FsPath = FsPath(".")) -> SweepSpec:
+    """A :class:`SweepSpec` from the content of a sweep file."""
+    unknown = set(raw) - SPEC_KEYS
+    if unknown:
+        raise SweepSpecError(f"{src}: unknown key(s) {sorted(unknown)}; allowed: {sorted(SPEC_KEYS)}")
+    if "base" not in raw:
+        raise SweepSpecError(f"{src}: missing required key 'base' (a scenario name, a .toml path, or a list of them)")
+    bases_raw = raw["base"] if isinstance(raw["base"], list) else [raw["base"]]
+    if not bases_raw:
+        raise SweepSpecError(f"{src}: base is an empty list")
+    kinds = _kind_list(src, raw.get("compute", ["ocp"]))
+    kind_tables = frozenset(k.table for k in kinds if k.table)
+    bases = [_load_base(src, folder, b) for b in bases_raw]
+    names = [b[0] for b in bases]
+    dup = [n for n in names if names.count(n) > 1]
+    if dup:
+        raise SweepSpecError(f"{src}: base: scenario {dup[0]!r} appears twice")
+    for table in ("set", "axes"):
+        if table in raw and not isinstance(raw[table], dict):
+            raise SweepSpecError(f"{src}: [{table}] must be a table, got {raw[table]!r}")
+    fixed = _flatten(src, raw.get("set", {}), "set")
+    for key, _ in fixed:
+        _check_key(src, "set", key, kind_tables)
+    axes: list[Axis] = []
+    for key, value in _flatten(src, raw.get("axes", {}), "axes"):
+        _check_key(src, "axes", key, kind_tables)
+        if key in dict(fixed):
+            raise SweepSpecError(f"{src}: {key!r} is both in [set] and in [axes]")
+        axes.append(Axis(key, _axis_values(src, key, value)))
+    description = raw.get("description", "")
+    if not isinstance(description, str):
+        raise SweepSpecError(f"{src}: description must be a string, got {description!r}")
+    version = package_version()
+    kind_names = tuple(k.name for k in kinds)
+    cells: list[Cell] = []
+    for base_name, base_data, base_src in bases:
+        for combo in itertools.product(*(a.values for a in axes)):
+            data = copy.deepcopy(base_data)
+            assignments = tuple(zip((a.key for a in axes), combo))
+            for key, value in (*fixed, *assignments):
+                try:
+                    apply_override(data, key, value)
+                except SweepSpecError as err:
+                    raise SweepSpecError(f"{src}: {key!r} = {_plain(value)!r} on {base_src}: {err}") from None
+            cells.append(
+                Cell(len(cells), cell_key(base_name, data, kind_names, version), base_name, assignments, canonical_json(data))
+            )
+    return SweepSpec(
+        name=name,
+        description=description,
+        source=src,
+        text=text,
+        bases=tuple(names),
+        base_data=tuple(canonical_json(b[1]) for b in bases),
+        kinds=kinds,
+        fixed=tuple(fixed),
+        axes=tuple(axes),
+        cells=tuple(cells),
+    )
+
+
+# ---- validation -----------------------------------------------------------------------------
+def context_of(spec: SweepSpec, cell: Cell) -> CellContext:
+    """The (not yet validated) context of a cell."""
+    kind_tables = frozenset(k.table for k in spec.kinds if k.table)
+    return CellContext(cell.base, cell.data, f"{cell.base} [{cell.label()}]", kind_tables)
+
+
+def _check(spec: SweepSpec, ctx: CellContext) -> None:
+    for kind in spec.kinds:
+        kind.check(ctx)
+
+
+def _culprit(spec: SweepSpec, cell: Cell) -> str:
+    """Which single override (if any) makes ``cell`` invalid on its own, as ``key = value``."""
+    base_data = json.loads(spec.base_data[spec.bases.index(cell.base)])
+    kind_tables = frozenset(k.table for k in spec.kinds if k.table)
+    for key, value in (*spec.fixed, *cell.assignments):
+        data = copy.deepcopy(base_data)
+        apply_override(data, key, value)
+        try:
+            _check(spec, CellContext(cell.base, data, cell.base, kind_tables))
+        except ValueError:
+            return f"{key!r} = {_plain(value)!r}"
+    return ""
+
+
+def validate(spec: SweepSpec, progress: Any = None) -> list[CellContext]:
+    """Validate every cell (the kinds' checks); their contexts, in cell order.
+
+    A bad cell is a SweepSpecError naming the file, the axis key and value that make it
+    bad (or the cell's full assignment, when no single override does), and the reason.
+    """
+    out: list[CellContext] = []
+    for cell in spec.cells:
+        ctx = context_of(spec, cell)
+        try:
+            _check(spec, ctx)
+        except ValueError as err:
+            culprit = _culprit(spec, cell)
+            what = culprit or (f"cell [{cell.label()}]" if cell.assignments or spec.fixed else f"base scenario {cell.base!r}")
+            reason = str(err)
+            raise SweepSpecError(f"{spec.source}: {what} (scenario {cell.base}): {reason}") from None
+        out.append(ctx)
+        if progress is not None:
+            progress(cell.index + 1, len(spec.cells))
+    return out
