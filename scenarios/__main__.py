@@ -1,4 +1,4 @@
-"""Command line: ``python -m scenarios {list,solve,compare,controllability,readme,regression}``.
+"""Command line: ``python -m scenarios {list,solve,compare,controllability,readme,regression,sweep}``.
 
 Exit status: 0 success; 1 a solver failed (Ipopt's status on one line); 2 bad input (the bad
 value named); 130 interrupted (what was computed is saved, marked "interrupted").
@@ -103,6 +103,17 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Recompute Ipopt objectives per scenario and mode; --update writes tests/regression/.")
     g.add_argument("--update", action="store_true", help="write tests/regression/NAME.json")
     g.add_argument("names", nargs="*", help="scenarios (default: all)")
+
+    w = sub.add_parser("sweep", help="a design or parameter sweep on Dask (see scenarios/sweep.py)",
+                       description="Run the cells of a sweep file without a row yet; OUT/sweeps/NAME/.")
+    w.add_argument("spec", help="a sweep .toml file, or the name of a built-in one")
+    w.add_argument("--out", type=FsPath, default=DEFAULT_OUT, help="results folder (default: results)")
+    w.add_argument("--workers", type=_positive_int, help="worker processes of the local cluster (default: one per core)")
+    w.add_argument("--scheduler", metavar="ADDRESS", help="use the Dask cluster at ADDRESS (e.g. tcp://host:8786)")
+    w.add_argument("--serial", action="store_true", help="run the cells in this process, one after the other")
+    w.add_argument("--retry-failed", action="store_true", help="also run the cells recorded as failed")
+    w.add_argument("--dry-run", action="store_true", help="validate and list the cells to run; run nothing")
+    w.add_argument("--quiet", action="store_true", help="no progress output")
     return p
 
 
@@ -193,6 +204,13 @@ def _cmd_regression(args: argparse.Namespace) -> int:
     return run_regression(args.names or None, update=args.update)
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from scenarios.sweep import command
+
+    _check_out(args.out)
+    return command(args)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -203,6 +221,7 @@ def main(argv: list[str] | None = None) -> int:
             "controllability": lambda: _cmd_controllability(args),
             "readme": lambda: _cmd_readme(args),
             "regression": lambda: _cmd_regression(args),
+            "sweep": lambda: _cmd_sweep(args),
         }[args.command]
         return handler()
     except KeyboardInterrupt:

@@ -1,0 +1,119 @@
+"""The Dask side of a sweep: the local cluster, one task per cell, rows as they finish.
+
+Imported only when a sweep runs on Dask (a serial run does not load Dask).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import dask
+from distributed import Client, LocalCluster, WorkerPlugin, as_completed
+
+from scenarios.sweep import ClusterLost, Progress, RowSink
+from scenarios.sweep_cells import CellTask, failed_row, run_cell
+
+CELL_WORKER_DEATHS: int = 3
+"""A cell is recorded as failed once this many workers died while running it (local
+cluster; an existing cluster applies its own ``distributed.scheduler.allowed-failures``)."""
+POLL_S: float = 0.05
+"""How often the driver looks for finished cells (s); the workers never wait for it, the
+scheduler queues the next cells on them."""
+RESULT_TIMEOUT_S: float = 10.0
+"""How long fetching a finished cell's row may take (s) before the driver looks again (its
+worker may have died holding it: the cell then runs again)."""
+DASHBOARD_ADDRESS: str = ":8787"
+"""The local cluster's dashboard (the next free port when taken)."""
+
+
+class IgnoreSigint(WorkerPlugin):
+    """Local workers ignore SIGINT: Ctrl-C in a terminal reaches the whole process group,
+    and the sweep itself shuts its workers down (no traceback from each of them)."""
+
+    name = "sweep-ignore-sigint"
+
+    def setup(self, worker: Any) -> None:
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def start_local_cluster(workers: int, worker_deaths: int = CELL_WORKER_DEATHS) -> tuple[LocalCluster, Client]:
+    """A LocalCluster of ``workers`` processes with one thread each (quiet logs), and its
+    client; its workers ignore SIGINT; a cell is failed after ``worker_deaths`` deaths."""
+    if isinstance(worker_deaths, bool) or not isinstance(worker_deaths, int) or worker_deaths < 1:
+        raise ValueError(f"worker_deaths must be a positive integer, got {worker_deaths!r}")
+    with dask.config.set({"distributed.scheduler.allowed-failures": worker_deaths - 1}):
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            silence_logs=logging.CRITICAL,  # worker deaths and retries are reported by the sweep
+            dashboard_address=DASHBOARD_ADDRESS,
+        )
+    client = Client(cluster)
+    client.register_plugin(IgnoreSigint())
+    return cluster, client
+
+
+def dashboard_note(client: Any) -> str:
+    """Where the dashboard is (it needs bokeh, which is not a dependency of this package)."""
+    link = getattr(client, "dashboard_link", None)
+    if importlib.util.find_spec("bokeh") is None:
+        return f"dashboard {link} needs bokeh (pip install bokeh)" if link else "no dashboard (pip install bokeh)"
+    return f"dashboard {link}" if link else "no dashboard"
+
+
+def execute_dask(client: Any, tasks: Sequence[CellTask], sink: RowSink, progress: Progress, log: Callable[[str], None]) -> None:
+    """Submit one task per cell to ``client``'s cluster; each finished row goes to ``sink``
+    as soon as it arrives (rows that finish together are passed together). A task whose
+    workers died too often (KilledWorker) or that raised gives a failed row with the reason.
+    On any exit the submitted tasks still pending are cancelled."""
+    by_key = {f"sweep-cell-{t.key}": t for t in tasks}
+    futures = [client.submit(run_cell, t, key=k, pure=False) for k, t in by_key.items()]
+    ac = as_completed(futures, raise_errors=False)
+    workers = set(client.nthreads())
+    try:
+        while not ac.is_empty():
+            batch = ac.next_batch(block=False) if ac.has_ready() else []
+            if not batch:
+                time.sleep(POLL_S)
+                nthreads = client.nthreads()
+                now = set(nthreads)
+                for w in sorted(workers - now):
+                    log(f"[{progress.name}] worker {w} left; its cells are run again elsewhere")
+                workers = now
+                progress.running = min(sum(nthreads.values()), len(futures) - progress.finished)
+                progress.draw()
+                continue
+            rows = []
+            for fut in batch:
+                task = by_key[fut.key]
+                if fut.status in ("lost", "pending"):  # its result died with a worker: computed again
+                    ac.add(fut)
+                    continue
+                if fut.status == "finished":
+                    try:
+                        row = fut.result(timeout=RESULT_TIMEOUT_S)
+                    except TimeoutError:  # lost meanwhile with its worker: wait for the new run
+                        ac.add(fut)
+                        continue
+                elif fut.status == "error":
+                    exc = fut.exception()
+                    row = failed_row(task.key, " ".join(f"{type(exc).__name__}: {exc}".split()))
+                else:  # cancelled: the cluster went away; no row, the cell stays missing
+                    raise ClusterLost(f"cell {task.key} was {fut.status} by the cluster; re-run the sweep to finish it")
+                rows.append((task, row))
+                fut.release()
+            if rows:
+                progress.running = min(sum(client.nthreads().values()), len(futures) - progress.finished - len(rows))
+                sink(rows)
+    finally:
+        pending = [f for f in futures if f.status == "pending"]
+        if pending:
+            client.cancel(pending)
