@@ -868,7 +868,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.default_grid_warm:
         cfg = replace(cfg, default_grid_warm=True)
     data = run(cfg, log=lambda s: print(s, flush=True))
-    report = format_report(data)
+    from benchmarks import sweeps  # the sweep section: benchmarks/sweeps.py
+
+    data["sweeps"] = sweeps.run(quick=cfg.quick, log=lambda s: print(s, flush=True))
+    report = format_report(data) + "\n" + sweeps.format_report(data["sweeps"])
     print()
     print(report, end="")
     out = args.out if args.out is not None else (None if cfg.quick else DEFAULT_OUT)
