@@ -28,6 +28,7 @@ results: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m scenarios compare line --out results --quiet
 	MPLBACKEND=Agg $(PY) -m scenarios compare circle --out results --quiet
 	MPLBACKEND=Agg $(PY) -m scenarios controllability --out results --quiet
+	MPLBACKEND=Agg nice -n 10 $(PY) -m scenarios sweep alpha0 --out results
 	$(PY) -m scenarios readme --out results
 
 regression-update: $(STAMP)
