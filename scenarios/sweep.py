@@ -17,6 +17,11 @@ timings, the cluster, the best cells) and ``sweep.png``. Both tables are rewritt
 as cells finish, so an interrupted or killed sweep leaves every finished row and no
 half-written file.
 
+Cells are submitted in an order spread over the grid (bit-reversed cell index), so a sweep
+stopped early has already covered its axes coarsely, and its time-left estimate mixes cheap
+and dear cells. Ipopt gets no wall-time limit in a cell (a row must not depend on how loaded
+the machine was): ``ocp.max_iter`` bounds it.
+
 Re-running a sweep runs only the cells without a row (``--retry-failed``: also those whose
 ``cell_status`` is "failed": the cell raised, or its workers died
 :data:`scenarios.sweep_dask.CELL_WORKER_DEATHS` times while running it). A solver that did
@@ -57,7 +62,7 @@ from scenarios.sweep_cells import (
 )
 from scenarios.sweep_spec import SCENARIO_AXIS, SweepSpec, package_version, validate
 
-PROGRESS_EVERY_S: float = 2.0
+PROGRESS_EVERY_S: float = 10.0
 """Seconds between two progress lines when nothing finishes (non-terminal output)."""
 TABLE_CSV: str = "table.csv"
 TABLE_PARQUET: str = "table.parquet"
@@ -273,13 +278,21 @@ class SweepOutcome:
     meta: dict[str, Any]
 
 
+def spread_order(n: int) -> list[int]:
+    """0 … n−1 in bit-reversed order (van der Corput): every prefix is spread over the
+    range, so the first cells of a sweep already cover its grid coarsely."""
+    bits = max(1, (n - 1).bit_length())
+    return sorted(range(n), key=lambda i: int(f"{i:0{bits}b}"[::-1], 2))
+
+
 def plan(spec: SweepSpec, existing: dict[str, dict[str, Any]], retry_failed: bool) -> tuple[list[int], int]:
-    """Indices of the cells to run and how many already have a row that is kept."""
+    """Indices of the cells to run, in the order they are submitted (:func:`spread_order`
+    of the cells), and how many already have a row that is kept."""
     todo, kept = [], 0
-    for cell in spec.cells:
-        row = existing.get(cell.key)
+    for i in spread_order(len(spec.cells)):
+        row = existing.get(spec.cells[i].key)
         if row is None or (retry_failed and row.get("cell_status") != CELL_OK):
-            todo.append(cell.index)
+            todo.append(i)
         else:
             kept += 1
     return todo, kept

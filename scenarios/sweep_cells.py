@@ -25,7 +25,7 @@ import socket
 import sys
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from types import MappingProxyType
 from typing import Any
@@ -40,6 +40,10 @@ RESIM_AGREE_ELL: float = 1e-3
 """A collocation optimum counts as re-simulated within tolerance when CVODES, fed its
 fields, stays within this distance (units ℓ) of the planned trajectory: the accuracy the
 default grid was chosen for (see ocp.collocation.Grid and the README)."""
+CELL_MAX_WALL_TIME_S: float = 1e6
+"""Ipopt's wall-time limit in a cell (s): in effect none. A wall-time limit would make a
+cell's row depend on how loaded its machine was; cells end by Ipopt's iteration limit
+(``ocp.max_iter``, a deterministic bound) instead."""
 CELL_OK: str = "ok"
 """``cell_status`` of a cell whose kinds all ran (whatever their solvers reported)."""
 CELL_FAILED: str = "failed"
@@ -152,11 +156,13 @@ def explicit_cell(ctx: CellContext) -> dict[str, Any]:
 
 def ocp_cell(ctx: CellContext) -> dict[str, Any]:
     """The energy-optimal steering with the scenario's settings (``ocp.solver.solve``),
-    warm-started from the explicit method when the scenario says ``init = "explicit"``."""
+    warm-started from the explicit method when the scenario says ``init = "explicit"``,
+    with no wall-time limit (see CELL_MAX_WALL_TIME_S)."""
     sc = ctx.scenario
     settings = sc.ocp
     init: Any = ctx.explicit if settings.init == "explicit" else settings.init
-    sol = solve(ctx.problem, settings.grid, init=init, ipopt=sc.ipopt(settings))
+    ipopt = replace(sc.ipopt(settings), max_wall_time_s=CELL_MAX_WALL_TIME_S)
+    sol = solve(ctx.problem, settings.grid, init=init, ipopt=ipopt)
     if sol.status == INTERRUPTED_STATUS:  # Ctrl-C in a serial run: not a result
         raise KeyboardInterrupt
     s = sol.summary()

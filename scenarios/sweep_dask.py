@@ -10,6 +10,7 @@ import logging
 import signal
 import threading
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -28,6 +29,9 @@ scheduler queues the next cells on them."""
 RESULT_TIMEOUT_S: float = 10.0
 """How long fetching a finished cell's row may take (s) before the driver looks again (its
 worker may have died holding it: the cell then runs again)."""
+WORKER_SATURATION: float = 1.0
+"""Cells sent to a worker per thread (Dask's default 1.1 queues a second cell on a 1-thread
+worker; the round trip it saves is milliseconds against cells of seconds)."""
 DASHBOARD_ADDRESS: str = ":8787"
 """The local cluster's dashboard (the next free port when taken)."""
 
@@ -48,7 +52,15 @@ def start_local_cluster(workers: int, worker_deaths: int = CELL_WORKER_DEATHS) -
     client; its workers ignore SIGINT; a cell is failed after ``worker_deaths`` deaths."""
     if isinstance(worker_deaths, bool) or not isinstance(worker_deaths, int) or worker_deaths < 1:
         raise ValueError(f"worker_deaths must be a positive integer, got {worker_deaths!r}")
-    with dask.config.set({"distributed.scheduler.allowed-failures": worker_deaths - 1}):
+    config = {
+        "distributed.scheduler.allowed-failures": worker_deaths - 1,
+        # one cell per worker thread at a time: when a worker dies, the cells it held get a
+        # strike towards "kills workers"; with nothing queued on it, only the running one does
+        "distributed.scheduler.worker-saturation": WORKER_SATURATION,
+    }
+    with dask.config.set(config), warnings.catch_warnings():
+        # a busy dashboard port moves to a free one; the sweep prints where
+        warnings.filterwarnings("ignore", message="Port .* is already in use", category=UserWarning)
         cluster = LocalCluster(
             n_workers=workers,
             threads_per_worker=1,

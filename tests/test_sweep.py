@@ -1,0 +1,292 @@
+"""Sweeps (scenarios/sweep*.py): the spec, the local Dask cluster against a serial run, fault
+tolerance, interruption and resumption, bad specs.
+
+Truths: the serial run (this process, no Dask: a second execution path of the same cell
+function) for the cluster's rows; closed forms for the expanded ranges; for resumption, the
+rows written by the interrupted run, which must come back unchanged (not recomputed); for
+fault tolerance, the set of cells of the spec (each exactly once) and files that parse.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from scenarios.__main__ import main
+from scenarios.sweep import TABLE_CSV, TABLE_PARQUET, plan, run_sweep, spread_order, sweep_dir
+from scenarios.sweep_cells import CELL_FAILED, CELL_OK, KINDS, CellKind
+from scenarios.sweep_spec import cell_key, load_spec
+
+OBJECTIVE_RTOL = 1e-9
+"""Serial and cluster objectives must agree to this (the sweep's determinism requirement).
+Both runs solve the same NLP from the same data; the only difference is the BLAS thread
+count (Dask starts its workers with OPENBLAS_NUM_THREADS=1), which moves the explicit
+method's warm start by ~1e-11 relative (the integrator's roundoff) and can change Ipopt's
+iteration count by one, not the optimum beyond roundoff."""
+EXPLICIT_RTOL = 1e-8
+"""Explicit energies serial vs cluster: the explicit integrator's relative tolerance
+(ExplicitOptions.rtol) bounds what a change of roundoff can move."""
+SUBPROCESS_TIMEOUT_S = 240.0
+"""Upper bound on one command-line sweep of the tests (a loaded 2-core machine)."""
+
+TINY = """
+base = ["line", "rescue_line"]
+compute = ["explicit", "ocp", "kalman"]
+[set]
+"ocp.N" = 10
+[axes]
+"swimmer.alpha0_rad" = [0.4, 0.8, 1.6]
+"""
+"""Six cells of about a second each (N = 10)."""
+
+SLOW = """
+base = "line"
+compute = ["ocp"]
+[set]
+"ocp.N" = 60
+[axes]
+"swimmer.alpha0_rad" = [0.6, 0.7, 0.8, 0.9]
+"""
+"""Four cells of about a second each (N = 60): long enough to be killed or interrupted in."""
+
+
+def _write(tmp_path: Path, name: str, text: str) -> Path:
+    p = tmp_path / f"{name}.toml"
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+@pytest.fixture(scope="module")
+def cluster_client():
+    """A LocalCluster of 2 workers (a cell fails after 2 worker deaths, to keep the fault
+    test short), shut down after the module."""
+    from scenarios.sweep_dask import start_local_cluster
+
+    cluster, client = start_local_cluster(2, worker_deaths=2)
+    yield client
+    client.close()
+    cluster.close()
+
+
+def _assert_whole(folder: Path) -> pd.DataFrame:
+    """Both tables parse, hold the same rows, one per key; no partial file is left."""
+    leftovers = [f.name for f in folder.iterdir() if f.name.startswith(".")]
+    assert not leftovers, f"partial files left: {leftovers}"
+    pq = pd.read_parquet(folder / TABLE_PARQUET)
+    csv = pd.read_csv(folder / TABLE_CSV, dtype={"key": str})
+    assert list(pq["key"]) == list(csv["key"])
+    assert pq["key"].is_unique
+    np.testing.assert_allclose(pq["wall_time_s"].to_numpy(float), csv["wall_time_s"].to_numpy(float), rtol=1e-15)
+    return pq
+
+
+# ---- the spec ------------------------------------------------------------------------------
+def test_study_spec_expands_to_the_closed_form_grid():
+    """The committed study: 34 angles (−170° … 170° by 10°, 0 excluded) × 4 scenarios."""
+    spec = load_spec("alpha0")
+    assert spec.bases == ("line", "circle", "complex", "rescue_line")
+    (axis,) = spec.axes
+    expected = [math.radians(10.0 * k) for k in range(-17, 18) if k != 0]
+    assert len(axis.values) == 34
+    np.testing.assert_allclose(axis.values, expected, rtol=0, atol=1e-15)
+    assert len(spec.cells) == 136
+    assert len({c.key for c in spec.cells}) == 136
+    assert [c.key for c in load_spec("alpha0").cells] == [c.key for c in spec.cells]  # stable
+    cell = spec.cells[0]
+    assert cell.data["swimmer"]["rest_angles_rad"] == [0.0, expected[0]]
+    kinds = tuple(k.name for k in spec.kinds)
+    assert cell.key == cell_key(cell.base, cell.data, kinds, spec_version())
+    assert cell.key != cell_key(cell.base, cell.data, kinds, spec_version() + ".post1")
+
+
+def spec_version() -> str:
+    from scenarios.sweep_spec import package_version
+
+    return package_version()
+
+
+def test_ranges_num_log_and_dotted_keys(tmp_path):
+    """num/log ranges against their closed forms; TOML dotted keys equal quoted ones."""
+    p = _write(
+        tmp_path,
+        "r",
+        'base = "line"\ncompute = ["kalman"]\n[axes]\nocp.hmax_mT = { start = 5, stop = 500, num = 3, spacing = "log" }\n'
+        '"ocp.eps_um" = { start = 0.25, stop = 1.0, num = 4 }\n',
+    )
+    spec = load_spec(str(p))
+    hmax, eps = spec.axes
+    assert hmax.key == "ocp.hmax_mT" and eps.key == "ocp.eps_um"
+    np.testing.assert_allclose(hmax.values, [5.0, 50.0, 500.0], rtol=1e-14)
+    assert eps.values == (0.25, 0.5, 0.75, 1.0)
+    assert len(spec.cells) == 12
+
+
+def test_spread_order_is_a_permutation_whose_prefixes_cover_the_range():
+    """Bit-reversal: the first 2^k of n = 2^m indices are the multiples of 2^(m−k)."""
+    for n in (1, 2, 6, 7, 136):
+        assert sorted(spread_order(n)) == list(range(n))
+    order = spread_order(64)
+    for k in range(7):
+        assert sorted(order[: 2**k]) == list(range(0, 64, 64 // 2**k))
+
+
+# ---- bad specs -------------------------------------------------------------------------------
+BAD_SPECS = [
+    ('base = "line"\n[axes]\n"ocp.foo" = [1, 2]\n', ["ocp.foo"]),
+    ('base = "line"\n[axes]\n"ocp.eps_um" = []\n', ["ocp.eps_um", "empty"]),
+    ('base = "line"\n[axes]\n"swimmer.alpha0_rad" = [0.5, 4.0]\n', ["swimmer.alpha0_rad", "4.0"]),
+    ('base = "line"\n[axes]\n"ocp.eps_um" = [0.5, -1.0]\n', ["ocp.eps_um", "-1.0"]),
+    ('base = "line"\n[axes]\n"ocp.N" = [10, 2.5]\n', ["ocp.N", "2.5"]),
+    ('base = "line"\ncompute = ["ocp", "gate"]\n', ["gate"]),
+    ('base = "lin"\n', ["lin"]),
+    ('base = "line"\n[axes]\n"swimmer.alpha0_rad" = { start = 0.1, stop = 1.0, step = 0.4 }\n', ["swimmer.alpha0_rad", "step"]),
+    ('base = "line"\n[axes]\n"ocp.N" = { start = 10, stop = 30, step = 10, unit = "deg" }\n', ["ocp.N", "unit"]),
+]
+
+
+@pytest.mark.parametrize("text,named", BAD_SPECS, ids=[n[0] for _, n in BAD_SPECS])
+def test_bad_spec_exits_2_naming_key_and_value_before_any_cluster(tmp_path, monkeypatch, capsys, text, named):
+    import distributed
+
+    import scenarios.sweep_dask
+
+    def no_cluster(*a, **k):
+        raise AssertionError("a cluster was started for a bad spec")
+
+    monkeypatch.setattr(scenarios.sweep_dask, "start_local_cluster", no_cluster)
+    monkeypatch.setattr(distributed, "Client", no_cluster)
+    p = _write(tmp_path, "bad", text)
+    out = tmp_path / "out"
+    assert main(["sweep", str(p), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    for word in named:
+        assert word in err, err
+    assert not (out / "sweeps").exists()  # nothing written either
+
+
+# ---- cluster = serial ------------------------------------------------------------------------
+def test_local_cluster_rows_equal_the_serial_rows(tmp_path, cluster_client):
+    spec = load_spec(str(_write(tmp_path, "tiny", TINY)))
+    quiet = {"progress": False, "log": lambda s: None, "figures": False}
+    serial = run_sweep(spec, tmp_path / "serial", serial=True, **quiet)
+    # through the scheduler's address, as --scheduler does (the sweep opens its own client)
+    cluster = run_sweep(spec, tmp_path / "cluster", scheduler=cluster_client.scheduler.address, **quiet)
+    assert cluster.meta["executor"]["kind"] == "scheduler"
+    assert serial.ran == cluster.ran == 6 and not serial.failed_keys and not cluster.failed_keys
+    a = _assert_whole(serial.folder).set_index("key")
+    b = _assert_whole(cluster.folder).set_index("key")
+    assert list(a.index) == list(b.index) == [c.key for c in spec.cells]
+    assert set(a["worker"]) == {"serial"} and all(w.startswith("tcp://") for w in b["worker"])
+    for col in ("ocp.status", "ocp.success", "explicit.status", "kalman.rank", "cell_status"):
+        assert list(a[col]) == list(b[col]), col
+    np.testing.assert_allclose(b["ocp.objective"], a["ocp.objective"], rtol=OBJECTIVE_RTOL, atol=0)
+    np.testing.assert_allclose(b["ocp.energy_mT2_s"], a["ocp.energy_mT2_s"], rtol=OBJECTIVE_RTOL, atol=0)
+    np.testing.assert_allclose(b["explicit.energy_mT2_s"], a["explicit.energy_mT2_s"], rtol=EXPLICIT_RTOL, atol=0)
+    np.testing.assert_allclose(b["kalman.sigma2"], a["kalman.sigma2"], rtol=1e-12, atol=0)
+    # the axis columns say which cell each row is
+    assert list(a["scenario"]) == ["line"] * 3 + ["rescue_line"] * 3
+    np.testing.assert_array_equal(a["swimmer.alpha0_rad"], [0.4, 0.8, 1.6] * 2)
+    # a re-run finds every row and runs nothing
+    again = run_sweep(spec, tmp_path / "cluster", client=cluster_client, **quiet)
+    assert again.ran == 0 and again.done_before == 6
+
+
+def test_cell_that_kills_its_workers_is_recorded_failed(tmp_path, cluster_client):
+    """A cell whose worker process dies every time it runs it is recorded as failed with
+    Dask's reason after the allowed deaths; the other cells complete."""
+    spec = load_spec(str(_write(tmp_path, "tiny", TINY)))
+    victim = spec.cells[1]  # line, alpha0 = 0.8
+
+    def die_on_victim(ctx):
+        if ctx.data["swimmer"]["rest_angles_rad"][-1] == 0.8 and ctx.name == "line":
+            os._exit(1)
+        return {}
+
+    spec = replace(spec, kinds=(KINDS["kalman"], CellKind("die", die_on_victim, ())))
+    out = run_sweep(spec, tmp_path, client=cluster_client, progress=False, log=lambda s: None, figures=False)
+    df = _assert_whole(out.folder).set_index("key")
+    assert out.failed_keys == [victim.key]
+    assert df.loc[victim.key, "cell_status"] == CELL_FAILED
+    assert "KilledWorker" in df.loc[victim.key, "error"] and "died" in df.loc[victim.key, "error"]
+    others = df.drop(index=victim.key)
+    assert len(others) == 5 and set(others["cell_status"]) == {CELL_OK}
+    rows = {k: {"cell_status": v} for k, v in df["cell_status"].items()}
+    assert plan(spec, rows, retry_failed=False) == ([], 6)
+    assert plan(spec, rows, retry_failed=True) == ([victim.index], 5)
+
+
+# ---- the command line: kill a worker, interrupt and resume -----------------------------------
+def _start(spec: Path, out: Path, *extra: str) -> subprocess.Popen:
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    cmd = [sys.executable, "-m", "scenarios", "sweep", str(spec), "--out", str(out), "--workers", "2", *extra]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _wait_for_first_row(proc: subprocess.Popen, table: Path) -> pd.DataFrame:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < SUBPROCESS_TIMEOUT_S:
+        if proc.poll() is not None:
+            raise AssertionError(f"the sweep ended early: {proc.communicate()}")
+        if table.exists():
+            return pd.read_parquet(table)
+        time.sleep(0.05)
+    proc.kill()
+    raise AssertionError("no row appeared")
+
+
+def test_killing_a_worker_mid_cell_costs_only_that_cell(tmp_path):
+    spec_path = _write(tmp_path, "slow", SLOW)
+    spec = load_spec(str(spec_path))
+    folder = sweep_dir(tmp_path / "out", "slow")
+    proc = _start(spec_path, tmp_path / "out")
+    first = _wait_for_first_row(proc, folder / TABLE_PARQUET)
+    # the worker that just finished a cell got the next one within a scheduler round trip
+    # (milliseconds; the cells last about a second): kill it mid-cell
+    victim = int(first["worker_pid"].iloc[0])
+    os.kill(victim, signal.SIGKILL)
+    killed_at = pd.Timestamp.now(tz="UTC")
+    stdout, stderr = proc.communicate(timeout=SUBPROCESS_TIMEOUT_S)
+    assert proc.returncode == 0, stderr
+    assert re.search(r"worker tcp://\S+ left", stdout), stdout
+    df = _assert_whole(folder)
+    assert sorted(df["key"]) == sorted(c.key for c in spec.cells)  # each cell exactly once
+    assert set(df["cell_status"]) == {CELL_OK}
+    later = df[pd.to_datetime(df["finished_at"]) > killed_at]
+    assert len(later) >= 1 and victim not in set(later["worker_pid"])
+
+
+def test_interrupt_then_resume_runs_only_the_missing_cells(tmp_path):
+    spec_path = _write(tmp_path, "slow", SLOW)
+    spec = load_spec(str(spec_path))
+    folder = sweep_dir(tmp_path / "out", "slow")
+    proc = _start(spec_path, tmp_path / "out")
+    _wait_for_first_row(proc, folder / TABLE_PARQUET)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=SUBPROCESS_TIMEOUT_S)
+    assert proc.returncode == 130, stderr
+    before = _assert_whole(folder)
+    k = len(before)
+    assert 1 <= k < len(spec.cells) and set(before["cell_status"]) == {CELL_OK}
+    todo, kept = plan(spec, {r["key"]: r for r in before.to_dict("records")}, retry_failed=False)
+    assert kept == k and len(todo) == len(spec.cells) - k
+    # resume (in this process, serially: which cells run is decided before the executor)
+    out = run_sweep(spec, tmp_path / "out", serial=True, progress=False, log=lambda s: None, figures=False)
+    assert out.done_before == k and out.ran == len(spec.cells) - k
+    after = _assert_whole(folder).set_index("key")
+    assert list(after.index) == [c.key for c in spec.cells]
+    for r in before.to_dict("records"):  # the interrupted run's rows are kept, not recomputed
+        assert after.loc[r["key"], "finished_at"] == r["finished_at"]
+        assert after.loc[r["key"], "worker_pid"] == r["worker_pid"]
+    assert set(after.drop(index=before["key"])["worker"]) == {"serial"}
