@@ -871,9 +871,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     from benchmarks import sweeps  # the sweep section: benchmarks/sweeps.py
 
     data["sweeps"] = sweeps.run(quick=cfg.quick, log=lambda s: print(s, flush=True))
-    report = format_report(data) + "\n" + sweeps.format_report(data["sweeps"])
+    data["sweeps"]["report"] = sweeps.format_report(data["sweeps"])
+    report = format_report(data)
     print()
-    print(report, end="")
+    print(report + "\n" + data["sweeps"]["report"], end="")
     out = args.out if args.out is not None else (None if cfg.quick else DEFAULT_OUT)
     if out is not None:
         data["report"] = report
