@@ -9,7 +9,9 @@ times through :func:`scenarios.sweep.run_sweep`, each into a fresh folder:
 * on a LocalCluster of 1 worker: the cells then run one after the other on the worker, so
   everything of the run's wall time that is not inside a cell is the sweep's overhead
   (scheduling, shipping the cell and its row, the driver writing the tables):
-  overhead per cell = (run wall time − Σ cell wall times) / cells;
+  overhead per cell = (run wall time − Σ cell wall times) / cells; and, what a loaded
+  machine does not distort, CPU overhead per cell = (CPU of the driver process, which holds
+  the scheduler, + CPU of the workers − Σ CPU of the cells' own threads) / cells;
 * on a LocalCluster of 2 workers (one per core): throughput = cells / run wall time, against
   the serial run's.
 
@@ -78,6 +80,9 @@ def measure(label: str, spec: SweepSpec, workers: int, run: Callable[[FsPath], A
     wall = df["wall_time_s"].astype(float)
     run_s = float(out.meta["run_s"])
     overhead = (workers * run_s - float(wall.sum())) / n if n else math.nan
+    ex = out.meta.get("executor", {})
+    cpu_total = float(ex.get("driver_cpu_s", math.nan)) + float(ex.get("worker_cpu_s", 0.0))
+    cpu_overhead = (cpu_total - float(df["cpu_time_s"].astype(float).sum())) / n if n else math.nan
     return {
         "label": label,
         "workers": workers,
@@ -92,6 +97,7 @@ def measure(label: str, spec: SweepSpec, workers: int, run: Callable[[FsPath], A
         "cell_wall_s_max": float(wall.max()),
         "cell_cpu_s_mean": float(df["cpu_time_s"].astype(float).mean()),
         "overhead_per_cell_s": overhead,
+        "cpu_overhead_per_cell_s": cpu_overhead,
         "throughput_cells_per_s": n / run_s if run_s > 0 else math.nan,
         "throughput_with_startup_cells_per_s": n / total if total > 0 else math.nan,
         "worker_pids": sorted({int(p) for p in df["worker_pid"]}),
@@ -115,18 +121,28 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
             r = measure(label, spec, 1, lambda d: run_sweep(spec, d, serial=True, **quiet))
         else:
             r = measure(label, spec, workers, lambda d, w=workers: run_sweep(spec, d, workers=w, **quiet))
-        log(f"  run {r['run_s']:.1f} s, cells {r['cell_wall_s_mean']:.2f} s on average, overhead {r['overhead_per_cell_s'] * 1e3:.0f} ms/cell")
+        log(
+            f"  run {r['run_s']:.1f} s, cells {r['cell_wall_s_mean']:.2f} s on average, overhead "
+            f"{r['overhead_per_cell_s'] * 1e3:.0f} ms/cell wall, {r['cpu_overhead_per_cell_s'] * 1e3:.0f} ms/cell CPU"
+        )
         runs.append(r)
     serial, one, two = runs
     speedup = two["throughput_cells_per_s"] / serial["throughput_cells_per_s"]
     speedup_startup = two["throughput_with_startup_cells_per_s"] / serial["throughput_with_startup_cells_per_s"]
     frac = one["overhead_per_cell_s"] / NOMINAL_CELL_S
+    frac_cpu = one["cpu_overhead_per_cell_s"] / NOMINAL_CELL_S
     targets = [
         {
-            "target": f"overhead per cell on the local cluster <= {TARGET_OVERHEAD_FRACTION:.0%} of a {NOMINAL_CELL_S:g} s cell",
+            "target": f"overhead per cell on the local cluster <= {TARGET_OVERHEAD_FRACTION:.0%} of a {NOMINAL_CELL_S:g} s cell (wall)",
             "measured": frac,
             "unit": "fraction",
             "met": bool(frac <= TARGET_OVERHEAD_FRACTION),
+        },
+        {
+            "target": f"overhead per cell on the local cluster <= {TARGET_OVERHEAD_FRACTION:.0%} of a {NOMINAL_CELL_S:g} s cell (CPU)",
+            "measured": frac_cpu,
+            "unit": "fraction",
+            "met": bool(frac_cpu <= TARGET_OVERHEAD_FRACTION),
         },
         {
             "target": f"2 workers >= {TARGET_SPEEDUP:g}x the serial throughput ({len(spec.cells)} cells)",
@@ -151,12 +167,12 @@ def format_report(data: dict[str, Any]) -> str:
     L = ["Sweeps (scenarios/sweep.py): the same cells serially and on a LocalCluster"]
     L.append(
         f"{'run':<26s} {'cells':>5s} {'run s':>7s} {'+startup s':>10s} {'cell s (mean)':>13s} {'overhead ms/cell':>16s} "
-        f"{'cells/s':>8s} {'load before/after':>18s}"
+        f"{'CPU overhead ms/cell':>20s} {'cells/s':>8s} {'load before/after':>18s}"
     )
     for r in data["runs"]:
         L.append(
             f"{r['label']:<26s} {r['cells']:>5d} {r['run_s']:>7.2f} {r['total_s_with_startup']:>10.2f} {r['cell_wall_s_mean']:>13.3f} "
-            f"{r['overhead_per_cell_s'] * 1e3:>16.1f} {r['throughput_cells_per_s']:>8.3f} "
+            f"{r['overhead_per_cell_s'] * 1e3:>16.1f} {r['cpu_overhead_per_cell_s'] * 1e3:>20.1f} {r['throughput_cells_per_s']:>8.3f} "
             f"{r['loadavg_before'][0]:>8.2f}/{r['loadavg_after'][0]:<8.2f}"
         )
     if not data.get("quick"):

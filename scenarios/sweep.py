@@ -13,7 +13,8 @@ validated, then the cells that have no row yet run, one task per cell
 Results go to ``OUT/sweeps/NAME/``: ``table.parquet`` and ``table.csv`` (one row per cell:
 the key, the axes' values, ``cell_status`` and ``error``, the kinds' columns, wall and CPU
 time of the cell and the worker that ran it), ``spec.toml`` as run, ``sweep.json`` (counts,
-timings, the cluster, the best cells) and ``sweep.png``. Both tables are rewritten atomically
+timings, the cluster, the best cells) and ``sweep.png`` (also after Ctrl-C, of the rows
+there are). Both tables are rewritten atomically
 as cells finish, so an interrupted or killed sweep leaves every finished row and no
 half-written file.
 
@@ -388,7 +389,9 @@ def run_sweep(
         elif serial:
             meta["executor"] = {"kind": "serial", "pid": os.getpid()}
             t_run = prog.started = time.perf_counter()
+            cpu0 = time.process_time()
             execute_serial(tasks, sink, prog)
+            meta["executor"]["driver_cpu_s"] = time.process_time() - cpu0
         else:
             from distributed import Client
 
@@ -416,7 +419,13 @@ def run_sweep(
                 f"{', '.join(map(str, meta['executor']['worker_pids']))}); {dashboard_note(client)}"
             )
             t_run = prog.started = time.perf_counter()
+            cpu0, wcpu0 = time.process_time(), client.run(time.process_time)
             execute_dask(client, tasks, sink, prog, log)
+            # CPU of the run outside the cells' own threads is overhead: measured here because
+            # on a loaded machine wall times say little (workers that died are not counted)
+            wcpu1 = client.run(time.process_time)
+            meta["executor"]["driver_cpu_s"] = time.process_time() - cpu0
+            meta["executor"]["worker_cpu_s"] = sum(wcpu1[w] - wcpu0[w] for w in wcpu1 if w in wcpu0)
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -442,19 +451,19 @@ def run_sweep(
             "loadavg_end": [round(v, 2) for v in os.getloadavg()],
         }
     )
-    if not interrupted:
+    # the best cells and the figure of the rows there are, also after Ctrl-C (a second
+    # Ctrl-C waits the second or so the figure takes)
+    with _sigint_deferred() as late:
         from scenarios import sweep_plots
 
         df = table.frame(order)
         meta["best"] = sweep_plots.best_cells(spec, df)
         meta["kalman_vs_metric"] = sweep_plots.kalman_agreement(spec, df)
-        if figures and len(df):
-            with _sigint_deferred() as late:
-                if sweep_plots.write_figure(spec, df, folder / FIGURE_FILE):
-                    meta["figure"] = FIGURE_FILE
-            if late:
-                interrupted = True
-                meta["status"] = "interrupted"
+        if figures and len(df) and sweep_plots.write_figure(spec, df, folder / FIGURE_FILE):
+            meta["figure"] = FIGURE_FILE
+    if late:
+        interrupted = True
+        meta["status"] = "interrupted"
     with _sigint_deferred() as late:
         atomic_write_bytes(folder / SWEEP_JSON, to_json(meta).encode("utf-8"))
     interrupted = interrupted or bool(late)

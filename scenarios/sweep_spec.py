@@ -496,7 +496,7 @@ def validate(spec: SweepSpec, progress: Any = None) -> list[CellContext]:
         except ValueError as err:
             culprit = _culprit(spec, cell)
             what = culprit or (f"cell [{cell.label()}]" if cell.assignments or spec.fixed else f"base scenario {cell.base!r}")
-            reason = str(err)
+            reason = str(err).removeprefix(f"{ctx.source}: ")
             raise SweepSpecError(f"{spec.source}: {what} (scenario {cell.base}): {reason}") from None
         out.append(ctx)
         if progress is not None:

@@ -195,6 +195,12 @@ def test_local_cluster_rows_equal_the_serial_rows(tmp_path, cluster_client):
     np.testing.assert_allclose(b["ocp.energy_mT2_s"], a["ocp.energy_mT2_s"], rtol=OBJECTIVE_RTOL, atol=0)
     np.testing.assert_allclose(b["explicit.energy_mT2_s"], a["explicit.energy_mT2_s"], rtol=EXPLICIT_RTOL, atol=0)
     np.testing.assert_allclose(b["kalman.sigma2"], a["kalman.sigma2"], rtol=1e-12, atol=0)
+    # the kalman column is the controllability module's σ₂ (kalman_sweep builds its own
+    # swimmer from the Table for each α0; the scenarios use the Table swimmer)
+    from ocp.linear import kalman_sweep
+
+    ks = kalman_sweep(np.array([0.4, 0.8, 1.6]))
+    np.testing.assert_allclose(a["kalman.sigma2"], np.tile(ks.singular_values[:, 1], 2), rtol=1e-12, atol=0)
     # the axis columns say which cell each row is
     assert list(a["scenario"]) == ["line"] * 3 + ["rescue_line"] * 3
     np.testing.assert_array_equal(a["swimmer.alpha0_rad"], [0.4, 0.8, 1.6] * 2)
