@@ -234,9 +234,9 @@ def test_cell_that_kills_its_workers_is_recorded_failed(tmp_path, cluster_client
 
 
 # ---- the command line: kill a worker, interrupt and resume -----------------------------------
-def _start(spec: Path, out: Path, *extra: str) -> subprocess.Popen:
+def _start(spec: Path, out: Path, workers: int) -> subprocess.Popen:
     env = {**os.environ, "MPLBACKEND": "Agg"}
-    cmd = [sys.executable, "-m", "scenarios", "sweep", str(spec), "--out", str(out), "--workers", "2", *extra]
+    cmd = [sys.executable, "-m", "scenarios", "sweep", str(spec), "--out", str(out), "--workers", str(workers)]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
 
@@ -256,7 +256,7 @@ def test_killing_a_worker_mid_cell_costs_only_that_cell(tmp_path):
     spec_path = _write(tmp_path, "slow", SLOW)
     spec = load_spec(str(spec_path))
     folder = sweep_dir(tmp_path / "out", "slow")
-    proc = _start(spec_path, tmp_path / "out")
+    proc = _start(spec_path, tmp_path / "out", workers=2)
     first = _wait_for_first_row(proc, folder / TABLE_PARQUET)
     # the worker that just finished a cell got the next one within a scheduler round trip
     # (milliseconds; the cells last about a second): kill it mid-cell
@@ -277,7 +277,7 @@ def test_interrupt_then_resume_runs_only_the_missing_cells(tmp_path):
     spec_path = _write(tmp_path, "slow", SLOW)
     spec = load_spec(str(spec_path))
     folder = sweep_dir(tmp_path / "out", "slow")
-    proc = _start(spec_path, tmp_path / "out")
+    proc = _start(spec_path, tmp_path / "out", workers=1)  # one worker is enough to be busy
     _wait_for_first_row(proc, folder / TABLE_PARQUET)
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=SUBPROCESS_TIMEOUT_S)
