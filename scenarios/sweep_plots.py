@@ -167,9 +167,7 @@ def line_figure(spec: SweepSpec, df: pd.DataFrame, kind: CellKind, cats: list[st
         x = sub[axis].astype(float).to_numpy() * scale
         for ax, (col, _) in zip(axes, panels):
             y = sub[col].astype(float).to_numpy()
-            if col == "kalman.sigma2":
-                if i == 0:  # the same for every category when only the swimmer varies
-                    ax.plot(x, y, "k.-", lw=1)
+            if col == "kalman.sigma2":  # drawn once, over every row (it depends on the swimmer only)
                 continue
             yo = np.where(sub_ok.to_numpy(), y, np.nan)
             ax.plot(x, yo, ".-", color=colour, lw=1, label=label if col == metric else None)
@@ -180,6 +178,9 @@ def line_figure(spec: SweepSpec, df: pd.DataFrame, kind: CellKind, cats: list[st
         if len(good):
             b = good.loc[good[metric].astype(float).idxmin()]
             axes[0].plot(float(b[axis]) * scale, float(b[metric]), "*", color=colour, ms=14, mec="k", zorder=5)
+    if panels[-1][0] == "kalman.sigma2":
+        sig = df[[axis, "kalman.sigma2"]].astype(float).dropna().groupby(axis)["kalman.sigma2"].mean()
+        axes[-1].plot(sig.index.to_numpy() * scale, sig.to_numpy(), "k.-", lw=1)
     for ax, (col, log) in zip(axes, panels):
         vals = df[col].astype(float)
         if log and (vals > 0).any():
