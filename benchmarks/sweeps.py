@@ -75,6 +75,8 @@ def measure(label: str, spec: SweepSpec, workers: int, run: Callable[[FsPath], A
         t0 = time.perf_counter()
         out = run(FsPath(tmp))
         total = time.perf_counter() - t0
+        if out.interrupted:  # the sweep swallowed the Ctrl-C to save its rows: stop the benchmark
+            raise KeyboardInterrupt
         df = pd.read_parquet(out.folder / "table.parquet")
     n = len(df)
     wall = df["wall_time_s"].astype(float)
@@ -106,14 +108,15 @@ def measure(label: str, spec: SweepSpec, workers: int, run: Callable[[FsPath], A
     }
 
 
-def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, Any]:
-    """The three runs (serial, 1 worker, 2 workers) and the targets; JSON-ready."""
+def run(quick: bool = False, log: Callable[[str], None] = print, cells: int = N_CELLS) -> dict[str, Any]:
+    """The three runs (serial, 1 worker, 2 workers) of ``cells`` cells and the targets;
+    JSON-ready (the speedup target is the issue's for 20 cells)."""
     quiet: dict[str, Any] = {"progress": False, "log": lambda s: None, "figures": False}
     if quick:
         spec = bench_spec(QUICK_CELLS, QUICK_N, "line")
         r = measure("serial", spec, 1, lambda d: run_sweep(spec, d, serial=True, **quiet))
         return {"quick": True, "runs": [r], "targets": []}
-    spec = bench_spec()
+    spec = bench_spec(cells)
     runs = []
     for label, workers in (("serial", 1), ("local cluster, 1 worker", 1), ("local cluster, 2 workers", 2)):
         log(f"sweep benchmark: {label}, {len(spec.cells)} cells ...")
@@ -154,6 +157,7 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
     return {
         "quick": False,
         "cell": {"scenario": CELL_SCENARIO, "N": CELL_N, "cells": len(spec.cells)},
+        "loadavg_note": "wall-time figures are only as good as the machine was quiet: see each run's loadavg",
         "runs": runs,
         "speedup_2_workers": speedup,
         "speedup_2_workers_with_startup": speedup_startup,
@@ -190,8 +194,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.sweeps", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="2 tiny cells, serially (timings meaningless)")
     ap.add_argument("--out", default=None, help=f"JSON output (default {DEFAULT_OUT}; --quick writes nothing unless given)")
+    ap.add_argument("--cells", type=int, default=N_CELLS, help=f"cells per run (default {N_CELLS})")
     args = ap.parse_args(argv)
-    data = run(quick=args.quick, log=lambda s: print(s, flush=True))
+    if args.cells < 2:
+        ap.error(f"--cells must be at least 2, got {args.cells}")
+    data = run(quick=args.quick, log=lambda s: print(s, flush=True), cells=args.cells)
     report = format_report(data)
     print(report, end="")
     out = args.out if args.out is not None else (None if args.quick else DEFAULT_OUT)
