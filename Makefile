@@ -4,6 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 DEFAULT_SCENARIO := rescue_line
+DEMO_OUT := out
 
 .PHONY: demo test results regression-update bench clean
 
@@ -15,18 +16,19 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(PY) -m models
-	MPLBACKEND=Agg $(PY) -m scenarios solve $(DEFAULT_SCENARIO) --out results
+	MPLBACKEND=Agg $(PY) -m scenarios solve $(DEFAULT_SCENARIO) --out $(DEMO_OUT)
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m pytest -q
 
 clean:
-	rm -rf $(VENV) .pytest_cache build *.egg-info
+	rm -rf $(VENV) .pytest_cache build *.egg-info $(DEMO_OUT)
 
 results: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m scenarios solve all --out results --quiet
-	MPLBACKEND=Agg $(PY) -m scenarios compare line --out results --quiet
-	MPLBACKEND=Agg $(PY) -m scenarios compare circle --out results --quiet
+	# a comparison row solved but not verified (exit 3) is a finding its table and figures show
+	MPLBACKEND=Agg $(PY) -m scenarios compare line --out results --quiet || test $$? -eq 3
+	MPLBACKEND=Agg $(PY) -m scenarios compare circle --out results --quiet || test $$? -eq 3
 	MPLBACKEND=Agg $(PY) -m scenarios controllability --out results --quiet
 	MPLBACKEND=Agg nice -n 10 $(PY) -m scenarios sweep alpha0 --out results
 	$(PY) -m scenarios readme --out results

@@ -48,9 +48,11 @@ from benchmarks.problem import BENCHMARK, BenchmarkProblem
 from models.swimmer import SwimmerModel, build_model
 from ocp import explicit
 from ocp.collocation import Grid, transcribe
+from ocp.files import atomic_write_text, to_json
 from ocp.problem import Problem
-from ocp.solution import Solution, atomic_write_text, to_json
-from ocp.solver import IpoptOptions, resimulate, solve
+from ocp.solution import Solution
+from ocp.solver import IpoptOptions, solve
+from ocp.verdict import deviation_um, resimulate
 from scenarios.registry import get as get_scenario
 from scenarios.registry import registry
 
@@ -175,7 +177,7 @@ def _product_row(problem: Problem, grid: Grid, ipopt: IpoptOptions, init: str = 
     st = sol.stats
     it = int(st.get("iterations", -1))
     solve_s = float(st.get("wall_time_s", math.nan))
-    fg = float(st.get("t_wall_nlp_fg", math.nan))
+    fg = float(st.get("nlp_eval_s", math.nan))
     nlp = {k: float(v) for k, v in dict(st.get("t_wall_nlp", {})).items()}
     row.update(
         {
@@ -406,18 +408,23 @@ def run_warm_starts(cfg: RunConfig, bench: BenchmarkProblem, ipopt: IpoptOptions
     return rows
 
 
-def run_explicit(log: Any) -> list[dict[str, Any]]:
+def run_explicit(log: Any, repeats: int = 5) -> list[dict[str, Any]]:
     """The explicit method on every registry scenario: model build, the rest of the call
-    (closed-loop Function build, output sampling) and the integration itself."""
+    (closed-loop Function build, output sampling) and the integration itself (CVODES with
+    its event location, ``stats["wall_time_s"]``); times are medians of ``repeats`` calls."""
     rows = []
     for name, sc in registry().items():
         t0 = time.perf_counter()
         model = build_model(sc.params)
         t_model = time.perf_counter() - t0
-        t1, c1 = time.perf_counter(), time.process_time()
-        sol = explicit.track(model, sc.path, sc.T_s, theta0_rad=sc.theta0_rad, options=sc.explicit)
-        t_call, c_call = time.perf_counter() - t1, time.process_time() - c1
-        integ = float(sol.stats.get("wall_time_s", math.nan))
+        walls, cpus, integs = [], [], []
+        for _ in range(repeats):
+            t1, c1 = time.perf_counter(), time.process_time()
+            sol = explicit.track(model, sc.path, sc.T_s, theta0_rad=sc.theta0_rad, options=sc.explicit)
+            walls.append(time.perf_counter() - t1)
+            cpus.append(time.process_time() - c1)
+            integs.append(float(sol.stats.get("wall_time_s", math.nan)))
+        t_call, c_call, integ = float(np.median(walls)), float(np.median(cpus)), float(np.median(integs))
         rows.append(
             {
                 "scenario": name,
@@ -431,11 +438,16 @@ def run_explicit(log: Any) -> list[dict[str, Any]]:
                 "functions_and_output_s": t_call - integ,
                 "n_rhs": int(sol.stats.get("n_rhs", -1)),
                 "n_jac": int(sol.stats.get("n_jac", -1)),
+                "n_steps": int(sol.stats.get("n_steps", -1)),
+                "integrator_calls": int(sol.stats.get("integrator_calls", -1)),
+                "integrator": sol.stats.get("integrator"),
                 "us_per_rhs": integ / max(1, int(sol.stats.get("n_rhs", 0))) * 1e6,
                 "energy_mT2_s": sol.energy_mT2_s,
+                "max_tracking_error_ell": sol.max_tracking_error_um / sc.params.length_um,
+                "repeats": repeats,
             }
         )
-        log(f"  explicit {name:<16s} {sol.status:<10s} integration={integ * MS_PER_S:.1f} ms (call {t_call * MS_PER_S:.1f} ms)")
+        log(f"  explicit {name:<16s} {sol.status:<10s} integration={integ * MS_PER_S:.1f} ms (call {t_call * MS_PER_S:.1f} ms, CPU {c_call * MS_PER_S:.1f} ms; median of {repeats})")
     return rows
 
 
@@ -452,6 +464,12 @@ def _ipopt_timing(text: str) -> dict[str, dict[str, float]]:
         if m and m.group(1) in _IPOPT_TIMING_KEYS:
             out[m.group(1)] = {"cpu_s": float(m.group(2)), "sys_s": float(m.group(3)), "wall_s": float(m.group(4))}
     return out
+
+
+def _resim_error_ell(tr: Any, x_opt: np.ndarray, status: str) -> float:
+    """Largest distance (ℓ) between the decision vector's plan and its re-simulation."""
+    sol = tr.solution_from(x_opt, status=status, success=True)
+    return deviation_um(sol, resimulate(sol, tr.problem.model))[0] / sol.params.length_um
 
 
 def _harness(problem: Problem, grid: Grid, ipopt: IpoptOptions, jit: bool, max_iter: int | None = None, extra_ipopt: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -489,7 +507,7 @@ def _harness(problem: Problem, grid: Grid, ipopt: IpoptOptions, jit: bool, max_i
         "status": str(st.get("return_status")),
         "iterations": int(st.get("iter_count", -1)),
         "objective": float(res["f"]),
-        "resim_error_ell": float(resimulate(tr, x_opt)["resim_error_ell"]),
+        "resim_error_ell": _resim_error_ell(tr, x_opt, str(st.get("return_status"))),
         "solver_call_s": t_call,
         "t_wall_total": float(st.get("t_wall_total", math.nan)),
         "t_proc_total": float(st.get("t_proc_total", math.nan)),

@@ -1,54 +1,55 @@
-"""Solve a :class:`ocp.problem.Problem` with Ipopt on a collocation grid, and check the
-result by re-simulating its fields with CVODES.
+"""Solve a :class:`ocp.problem.Problem` with Ipopt on a collocation grid, and judge the
+result by re-simulating its fields (:mod:`ocp.verdict`).
 
 ``solve`` returns a :class:`ocp.solution.Solution` (method "ocp", piecewise-constant
-fields) whatever Ipopt reports: on failure it carries the last iterate, ``success`` is
-False and ``status`` is Ipopt's return status, with a one-sentence hint in
-``stats["hint"]`` (see ``FAILURE_HINTS``). ``success`` accepts "Solve_Succeeded" and
-"Solved_To_Acceptable_Level" (see ``ACCEPTED_STATUSES``).
+fields) whatever Ipopt reports. The solver decides ``status`` and ``success`` once
+(:func:`ipopt_outcome`): success for "Solve_Succeeded" and "Solved_To_Acceptable_Level"
+(``ACCEPTED_STATUSES``); on failure the Solution carries the last iterate, ``status`` is
+Ipopt's return status and ``stats["hint"]`` says what to try (``FAILURE_HINTS``, with a
+number where a field bound is the likely cause). Then the verdict decides ``verified``:
+success is not enough (see :func:`ocp.verdict.judge`).
 
-Ctrl-C (SIGINT) during Ipopt is honoured at the next iteration: for the duration of the
-Ipopt call (main thread only) SIGINT sets a flag that the iteration callback turns into a
-stop request; ``solve`` then returns the last iterate with status ``"interrupted"``
+A failed warm start can fall back (``fallback=True``): the other starts of INIT_KINDS are
+tried in turn on the same transcription, and ``stats["init"]`` names the start that won.
+
+Ctrl-C (SIGINT) or SIGTERM during Ipopt is honoured at the next iteration: for the
+duration of the Ipopt call (main thread only) the signal is recorded instead of acting
+(:func:`ocp.interrupts.stop_signals_deferred`) and the iteration callback turns it into
+a stop request; ``solve`` then returns the last iterate with status ``"interrupted"``
 (Ipopt's own status, "User_Requested_Stop", stays in ``stats["return_status"]``).
 """
 
 from __future__ import annotations
 
-import contextlib
 import math
-import signal
-import threading
 import time
-from collections.abc import Callable, Iterator, Mapping
-from dataclasses import MISSING, asdict, dataclass, fields
-from types import FrameType, MappingProxyType
+from collections.abc import Callable, Mapping
+from dataclasses import MISSING, asdict, dataclass, fields, replace
+from types import MappingProxyType
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from models.simulate import simulate_nd
 from ocp.collocation import Grid, Transcription, transcribe
+from ocp.interrupts import stop_signals_deferred
 from ocp.problem import Problem
 from ocp.solution import Solution
+from ocp.verdict import judge, with_verdict
 
 ACCEPTED_STATUSES: tuple[str, ...] = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 """Ipopt return statuses counted as success."""
 PROGRESS_EVERY: int = 10
 """Ipopt iterations between two progress lines."""
-RESIM_RTOL: float = 1e-10
-"""CVODES relative tolerance of the re-simulation."""
-RESIM_ATOL: float = 1e-12
-"""CVODES absolute tolerance of the re-simulation (ℓ, rad)."""
 INIT_KINDS: tuple[str, ...] = ("rest", "explicit", "cascade")
+"""The named initial guesses (and the order in which a failed start falls back)."""
 JIT_AUTO_ELEMENTS: int = 200
 """With jit="auto", compile the element Functions from this many collocation elements on:
 measured break-even of the 1.3-1.9 s compile against the evaluation time saved lies
 between 100 and 200 elements (benchmark problem, 2 cores)."""
 INTERRUPTED_STATUS: str = "interrupted"
-"""``Solution.status`` of a solve stopped by Ctrl-C (SIGINT)."""
-INTERRUPTED_HINT: str = "stopped by Ctrl-C (SIGINT): the last iterate is saved, it is not a solution"
+"""``Solution.status`` of a solve stopped by Ctrl-C (SIGINT) or SIGTERM."""
+INTERRUPTED_HINT: str = "stopped by Ctrl-C or SIGTERM: the last iterate is saved, it is not a solution"
 FAILURE_HINTS: Mapping[str, str] = MappingProxyType(
     {
         "Infeasible_Problem_Detected": (
@@ -58,7 +59,7 @@ FAILURE_HINTS: Mapping[str, str] = MappingProxyType(
         "Maximum_Iterations_Exceeded": (
             "Ipopt hit its iteration limit; raise --max-iter, or warm-start with --init explicit or cascade"
         ),
-        "Maximum_WallTime_Exceeded": "Ipopt hit its wall-time limit (max_wall_time_s); raise it or use a smaller N",
+        "Maximum_WallTime_Exceeded": "Ipopt hit its wall-time limit; raise --max-wall-time or use a smaller N",
         "Maximum_CpuTime_Exceeded": "Ipopt hit its CPU-time limit; raise it or use a smaller N",
         "Restoration_Failed": (
             "Ipopt could not get back to a feasible point from this iterate; try another --init, "
@@ -85,11 +86,15 @@ FAILURE_HINTS: Mapping[str, str] = MappingProxyType(
 """One sentence per Ipopt failure status: what it usually means here and what to try."""
 GENERIC_HINT: str = "Ipopt did not converge; try another --init, a different N or looser tolerances"
 """Hint for an Ipopt failure status missing from FAILURE_HINTS."""
-NO_RESIM_STATUSES: frozenset[str] = frozenset({"Invalid_Number_Detected", "Diverging_Iterates"})
-"""Ipopt statuses whose last iterate is not worth re-simulating (non-finite or exploding)."""
-SAME_TIME_REL: float = 1e-12
-"""Times closer than this (relative to max(1, T/τ)) are one re-simulation output time
-(a Radau element's last point and the next element's start)."""
+FIELD_BOUND_STATUSES: frozenset[str] = frozenset(
+    {"Infeasible_Problem_Detected", "Restoration_Failed", "Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small"}
+)
+"""Failures for which, when |H| ≤ Hmax is imposed, the hint measures the field the problem needs."""
+NO_FALLBACK_STATUSES: frozenset[str] = frozenset({"Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded"})
+"""Failures after which no other start is tried: the time budget the user gave is spent."""
+HINT_LINEAR_INTERVALS: int = 50
+"""Field intervals of the linearised least-bound estimate in the point-mode hint (the
+controllability study's point-to-point grid, scenarios/controllability.py)."""
 
 
 @dataclass(frozen=True)
@@ -133,7 +138,7 @@ class IpoptOptions:
         return {"ipopt": ip, "print_time": False}
 
 
-# ---- outcome, hints, interruption ---------------------------------------------------------
+# ---- outcome, hints --------------------------------------------------------------------
 def failure_hint(status: str) -> str:
     """The hint for an Ipopt return status ("" for the accepted ones)."""
     if status in ACCEPTED_STATUSES:
@@ -143,47 +148,77 @@ def failure_hint(status: str) -> str:
     return FAILURE_HINTS.get(status, GENERIC_HINT)
 
 
-def ipopt_outcome(return_status: str, interrupted: bool = False) -> dict[str, Any]:
-    """The outcome entries of ``Solution.stats`` for Ipopt's ``return_status``.
+@dataclass(frozen=True)
+class Outcome:
+    """What the solver decides from Ipopt's return status, once.
 
-    ``success`` only for an accepted status of a run that was not interrupted; ``status``
-    is what the Solution reports (Ipopt's status, or "interrupted"); ``hint`` is
-    :func:`failure_hint` of it.
+    Attributes:
+        return_status: Ipopt's status.
+        status: the Solution's status (Ipopt's, or "interrupted").
+        success: an accepted status of a run that was not interrupted.
+        interrupted: stopped by Ctrl-C or SIGTERM.
+        hint: :func:`failure_hint` of ``status`` ("" on success).
     """
+
+    return_status: str
+    status: str
+    success: bool
+    interrupted: bool
+    hint: str
+
+
+def ipopt_outcome(return_status: str, interrupted: bool = False) -> Outcome:
+    """The :class:`Outcome` of Ipopt's ``return_status``."""
     status = INTERRUPTED_STATUS if interrupted else return_status
-    return {
-        "return_status": return_status,
-        "status": status,
-        "success": (not interrupted) and return_status in ACCEPTED_STATUSES,
-        "interrupted": bool(interrupted),
-        "hint": failure_hint(status),
-    }
+    return Outcome(
+        return_status=return_status,
+        status=status,
+        success=(not interrupted) and return_status in ACCEPTED_STATUSES,
+        interrupted=bool(interrupted),
+        hint=failure_hint(status),
+    )
 
 
-class _StopFlag:
-    """Set by the SIGINT handler of one solve; read by its iteration callback."""
+def field_bound_hint(problem: Problem, explicit: Solution | None = None) -> str:
+    """A number to act on when a problem with |H| ≤ Hmax fails ("" without a bound).
 
-    def __init__(self) -> None:
-        self.requested = False
+    With a path: the largest field exact tracking needs (the explicit method, ``explicit``
+    or computed now); exact tracking lies in every tube, so a bound above it is feasible up
+    to the piecewise-constant discretisation. In point mode from rest at the origin: the
+    least bound for which the linearised swimmer reaches the target (a convex problem,
+    ``ocp.linear.min_peak_field_mT``; valid while the target is small, below ~0.3 μm).
+    """
+    if problem.hmax_mT is None:
+        return ""
+    hmax = problem.hmax_mT
+    if problem.path is not None:
+        try:
+            ex = explicit if explicit is not None else explicit_guess(problem)
+        except ValueError:  # a start the explicit method cannot take (off the path)
+            return ""
+        need = ex.max_field_mT
+        if ex.status != "completed":
+            t_tau = ex.t[-1] / problem.params.scales.time_s
+            return (f"exact tracking of this path stops ({ex.status}) at t = {ex.t[-1]:.4g} s ({t_tau:.3g} tau) with "
+                    f"max|H| = {need:.4g} mT, so it gives no feasible bound; Hmax = {hmax:.4g} mT")
+        if need > hmax:
+            return (f"exact tracking of this path needs max|H| = {need:.4g} mT (explicit method), above Hmax = "
+                    f"{hmax:.4g} mT: with --hmax {math.ceil(need)} the problem has a feasible point")
+        return (f"exact tracking needs only max|H| = {need:.4g} mT, within Hmax = {hmax:.4g} mT: the field bound is "
+                "not the cause; look at delta, eps or the horizon")
+    z0 = problem.initial_state
+    at_rest = np.allclose(z0, problem.params.rest_state(0.0, 0.0, 0.0))
+    if problem.mode != "point" or not at_rest:
+        return ""
+    from ocp import linear
 
-
-@contextlib.contextmanager
-def _sigint_requests_stop(flag: _StopFlag) -> Iterator[bool]:
-    """Within the block SIGINT sets ``flag`` instead of raising KeyboardInterrupt (which
-    Ipopt would not see until it finished by itself). Main thread only (elsewhere nothing
-    is installed); the previous handler is restored on exit. Yields whether installed."""
-    if threading.current_thread() is not threading.main_thread():
-        yield False
-        return
-
-    def handler(signum: int, frame: FrameType | None) -> None:
-        flag.requested = True
-
-    previous = signal.signal(signal.SIGINT, handler)
     try:
-        yield True
-    finally:
-        signal.signal(signal.SIGINT, previous if previous is not None else signal.SIG_DFL)
+        need = linear.min_peak_field_mT(problem.model, problem.target_um, problem.T_s, HINT_LINEAR_INTERVALS)
+    except (ValueError, RuntimeError):
+        return ""
+    side = "above" if need > hmax else "within"
+    return (f"the linearised swimmer needs max|H| >= {need:.4g} mT to reach the target in T (least bound, "
+            f"convex problem), {side} Hmax = {hmax:.4g} mT")
 
 
 def _check_ipopt_options(ipopt: Any) -> None:
@@ -237,32 +272,27 @@ def _check_transcribed_path(tr: Transcription) -> None:
         raise ValueError(f"path {name}: its velocity is not finite on [0, T_s] (field scale {tr.field_scale!r})")
 
 
-def _skipped_resimulation(reason: str) -> dict[str, Any]:
-    return {
-        "resim_error_ell": float("nan"),
-        "resim_error_um": float("nan"),
-        "resim_error_end_ell": float("nan"),
-        "resim_state_error_max": float("nan"),
-        "resim_status": f"skipped: {reason}",
-    }
-
-
 class _Progress(ca.Callback):
     """Ipopt iteration callback: every PROGRESS_EVERY iterations, call ``report`` (if
-    any); after each iteration, ask Ipopt to stop when ``stop.requested`` is set."""
+    any); after each iteration, ask Ipopt to stop when ``stop_requests`` is non-empty
+    (the list of :func:`ocp.interrupts.stop_signals_deferred`)."""
 
-    def __init__(
-        self, tr: Transcription, report: Callable[[dict[str, float]], None] | None, stop: _StopFlag | None = None
-    ) -> None:
+    def __init__(self, tr: Transcription, report: Callable[[dict[str, float]], None] | None) -> None:
         ca.Callback.__init__(self)
         self.nx_ = tr.layout.n_w
         self.ng_ = int(tr.lbg.size)
         self.lbg, self.ubg = tr.lbg, tr.ubg
         self.report = report
-        self.stop = stop if stop is not None else _StopFlag()
+        self.stop_requests: list[int] = []
         self.count = 0
         self.t0 = time.perf_counter()
         self.construct("progress", {})
+
+    def restart(self, stop_requests: list[int]) -> None:
+        """Count from zero again, for a new Ipopt run that stops on ``stop_requests``."""
+        self.stop_requests = stop_requests
+        self.count = 0
+        self.t0 = time.perf_counter()
 
     def get_n_in(self) -> int:
         return ca.nlpsol_n_out()
@@ -300,7 +330,7 @@ class _Progress(ca.Callback):
             )
         self.count += 1
         # a nonzero return asks Ipopt to stop (it returns User_Requested_Stop)
-        return [ca.DM(1 if self.stop.requested else 0)]
+        return [ca.DM(1 if self.stop_requests else 0)]
 
 
 def _print_progress(info: dict[str, float]) -> None:
@@ -390,6 +420,8 @@ def _truncated(sol: Solution, keep: np.ndarray) -> Solution:
         status=sol.status,
         success=sol.success,
         control=sol.control,
+        path=sol.path,
+        T_s=sol.T_s,
         collocation=None,
     )
 
@@ -404,35 +436,128 @@ def explicit_guess(problem: Problem) -> Solution:
     return explicit.track(problem.model, problem.path, problem.T_s, Z0=problem.initial_state)
 
 
-# ---- re-simulation ----------------------------------------------------------------------
-def resimulate(tr: Transcription, x_opt: np.ndarray) -> dict[str, Any]:
-    """Re-simulate the optimal piecewise-constant fields with CVODES (tight tolerances).
+@dataclass
+class _Built:
+    """One transcription with its Ipopt solver, reused by every start tried on it."""
 
-    Returns the max over mesh and collocation times of |p_resim − p_colloc| (ℓ and μm),
-    the max state deviation, and the integrator's status.
-    """
-    lay = tr.layout
-    Xm, Xc, _ = lay.unpack(x_opt)
-    H = tr.fields(x_opt)[tr.control_of_element]  # per element
-    # all distinct times: element starts, collocation points, final time
-    t_all = np.concatenate([tr.mesh, tr.t_colloc])
-    Z_all = np.concatenate([Xm, Xc])
-    order = np.argsort(t_all, kind="stable")
-    t_all, Z_all = t_all[order], Z_all[order]
-    keep = np.concatenate([[True], np.diff(t_all) > SAME_TIME_REL * max(1.0, tr.problem.T_nd)])
-    t_all, Z_all = t_all[keep], Z_all[keep]
-    elem = np.clip(np.searchsorted(tr.mesh, t_all[:-1], side="right") - 1, 0, lay.Ne - 1)
-    res = simulate_nd(tr.problem.model, Xm[0], t_all, H[elem], frame="body", kind="pwc", rtol=RESIM_RTOL, atol=RESIM_ATOL)
-    dev = res.Z - Z_all
-    pos = np.linalg.norm(dev[:, :2], axis=1)
-    err = float(np.nanmax(pos)) if res.success else float("inf")
-    return {
-        "resim_error_ell": err,
-        "resim_error_um": err * tr.problem.params.scales.length_um,
-        "resim_error_end_ell": float(pos[-1]) if res.success else float("inf"),
-        "resim_state_error_max": float(np.nanmax(np.abs(dev))) if res.success else float("inf"),
-        "resim_status": res.status,
+    problem: Problem
+    grid: Grid
+    ipopt: IpoptOptions
+    jit: bool
+    tr: Transcription
+    nlp_solver: ca.Function
+    callback: _Progress
+    build_time_s: float
+    explicit: Solution | None = None  # computed once if asked for
+
+
+def _build(problem: Problem, grid: Grid, ipopt: IpoptOptions, progress: Any, jit: bool) -> _Built:
+    t_build = time.perf_counter()
+    tr = transcribe(problem, grid, jit=jit)
+    _check_transcribed_path(tr)
+    opts = ipopt.nlpsol_options()
+    opts.update(tr.derivatives)
+    report = None if not progress else (_print_progress if progress is True else progress)
+    cb = _Progress(tr, report)
+    opts["iteration_callback"] = cb
+    nlp_solver = _build_solver(tr, opts, ipopt)
+    return _Built(problem, grid, ipopt, jit, tr, nlp_solver, cb, time.perf_counter() - t_build)
+
+
+def initial_guess(built: _Built, init: str | Solution) -> tuple[np.ndarray | Solution, dict[str, Any]]:
+    """The decision vector of a start, and what to record about it; for a cascade whose
+    coarse solve was interrupted, that coarse Solution instead (what exists)."""
+    tr, problem = built.tr, built.problem
+    info: dict[str, Any] = {"init": init if isinstance(init, str) else f"solution:{init.method}"}
+    if isinstance(init, Solution):
+        return guess_from_solution(tr, init), info
+    if init == "rest":
+        return rest_guess(tr), info
+    if init == "explicit":
+        if built.explicit is None:
+            built.explicit = explicit_guess(problem)
+        guess = built.explicit
+        info["init_explicit_status"] = guess.status
+        info["init_explicit_t_end_s"] = float(guess.t[-1])
+        return guess_from_solution(tr, guess), info
+    coarse_grid = built.grid.halved()
+    coarse = _solve_unjudged(_build(problem, coarse_grid, built.ipopt, None, built.jit), ["rest"])
+    if coarse.status == INTERRUPTED_STATUS:  # what exists is the coarse iterate
+        coarse.stats["interrupted_in"] = f"cascade: the N = {coarse_grid.N} solve"
+        return coarse, info
+    info["init_iterations"] = coarse.stats["iterations"]
+    info["init_status"] = coarse.status
+    info["init_wall_time_s"] = coarse.stats["wall_time_s"]
+    return guess_from_solution(tr, coarse), info
+
+
+def _run_ipopt(built: _Built, x0: np.ndarray, info: dict[str, Any], init_time: float) -> Solution:
+    """One Ipopt run from ``x0``: the Solution with the status and success decided once."""
+    tr = built.tr
+    t0 = time.perf_counter()
+    with stop_signals_deferred() as stop_requests:
+        built.callback.restart(stop_requests)
+        result = built.nlp_solver(x0=x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
+    wall = time.perf_counter() - t0
+    st = built.nlp_solver.stats()
+    x_opt = np.asarray(result["x"], dtype=float).ravel()
+    g_opt = np.asarray(result["g"], dtype=float).ravel()
+    eval_keys = [k for k in st if k.startswith("t_wall_nlp_")]
+    viol = float(np.max(np.concatenate([[0.0], tr.lbg - g_opt, g_opt - tr.ubg])))
+    outcome = ipopt_outcome(str(st.get("return_status", "unknown")), bool(stop_requests))
+    stats: dict[str, Any] = {
+        "iterations": int(st.get("iter_count", -1)),
+        "objective": float(result["f"]),
+        "wall_time_s": wall,
+        "build_time_s": built.build_time_s,
+        "init_time_s": init_time,
+        "nlp_eval_s": float(sum(st[k] for k in eval_keys)),
+        "t_wall_nlp": {k: float(st[k]) for k in eval_keys},
+        "constraint_violation": viol,
+        "n_variables": tr.layout.n_w,
+        "n_constraints": int(tr.lbg.size),
+        "field_scale_H0": tr.field_scale,
+        "return_status": outcome.return_status,
+        "interrupted": outcome.interrupted,
+        "hint": outcome.hint,
+        **info,
     }
+    return tr.solution_from(x_opt, stats, status=outcome.status, success=outcome.success)
+
+
+def _attempt(built: _Built, init: str | Solution) -> Solution:
+    t_init = time.perf_counter()
+    x0, info = initial_guess(built, init)
+    if isinstance(x0, Solution):
+        return x0
+    return _run_ipopt(built, x0, info, time.perf_counter() - t_init)
+
+
+def _solve_unjudged(built: _Built, starts: list[str | Solution]) -> Solution:
+    """Try ``starts`` in turn until one succeeds (or a stop is requested, or a time limit is
+    hit: NO_FALLBACK_STATUSES); the winner, or the first start's failure, with every attempt
+    recorded when there was more than one."""
+    attempts: list[dict[str, Any]] = []
+    first: Solution | None = None
+    sol: Solution | None = None
+    for init in starts:
+        sol = _attempt(built, init)
+        first = sol if first is None else first
+        attempts.append({k: sol.stats.get(k) for k in ("init", "iterations", "wall_time_s")} | {"status": sol.status})
+        if sol.success or sol.status == INTERRUPTED_STATUS or sol.status in NO_FALLBACK_STATUSES:
+            break
+    assert sol is not None and first is not None
+    out = sol if (sol.success or sol.status == INTERRUPTED_STATUS) else first
+    if len(attempts) > 1:
+        out.stats["attempts"] = attempts
+        out.stats["init_requested"] = attempts[0]["init"]
+    return out
+
+
+def _fallback_starts(problem: Problem, init: str | Solution) -> list[str | Solution]:
+    """``init`` first, then every other start of INIT_KINDS that applies."""
+    others = [k for k in INIT_KINDS if k != init and not (k == "explicit" and problem.path is None)]
+    return [init, *others]
 
 
 # ---- solve ------------------------------------------------------------------------------
@@ -444,8 +569,11 @@ def solve(
     progress: bool | Callable[[dict[str, float]], None] | None = None,
     *,
     jit: bool | str = "auto",
+    fallback: bool = False,
+    verdict: bool = True,
+    explicit: Solution | None = None,
 ) -> Solution:
-    """Transcribe, solve with Ipopt, re-simulate; a :class:`Solution` in physical units.
+    """Transcribe, solve with Ipopt, judge by re-simulation; a :class:`Solution` in physical units.
 
     Args:
         problem: what to solve.
@@ -461,16 +589,26 @@ def solve(
             :func:`ocp.collocation.transcribe`): 1-2 s more to build, about 6 times less
             time in function evaluations. "auto" (default) compiles from
             JIT_AUTO_ELEMENTS collocation elements on, where it pays for itself.
+        fallback: when the solve from ``init`` fails, try the other starts of INIT_KINDS
+            (in that order) before reporting the failure (not after a time limit);
+            stats["attempts"] lists them.
+        verdict: judge the result (:func:`ocp.verdict.judge`: re-simulation, tube or
+            target, open-loop growth); without it ``verified`` stays False.
+        explicit: the explicit method's Solution on this problem, if already computed (with
+            the caller's stopping rules): the "explicit" start and the field-bound hint use
+            it instead of running the method again.
 
-    The stats dict holds return_status (Ipopt's), success, interrupted, hint (one
-    sentence, "" on success), iterations, objective, wall_time_s, build_time_s,
-    t_wall_nlp_fg (s in Ipopt's function evaluations), init, init_iterations (the N/2
-    solve of a cascade), resim_error_ell, resim_error_um, resim_status.
+    The stats dict holds return_status (Ipopt's), interrupted, hint (one sentence, "" on
+    success), iterations, objective, wall_time_s, build_time_s, nlp_eval_s (s in all of
+    Ipopt's function evaluations), init (the start that produced the Solution),
+    init_iterations (the N/2 solve of a cascade), and the verdict's figures
+    (resim_error_um, resim_error_ell, open_loop_growth, …).
 
-    Ctrl-C during Ipopt stops it at the next iteration; the Solution then has status
-    "interrupted" and the last iterate (not re-simulated). Ctrl-C during the explicit
-    initial guess raises KeyboardInterrupt as usual; during the re-simulation it is
-    caught and the Solution is returned as interrupted. Bad arguments are a ValueError.
+    Ctrl-C or SIGTERM during Ipopt stops it at the next iteration; the Solution then has
+    status "interrupted", the last iterate and the verdict "solver failed: interrupted".
+    Ctrl-C during the explicit initial guess raises KeyboardInterrupt as usual; during the
+    verdict it is caught and the Solution is returned as interrupted. Bad arguments are a
+    ValueError.
     """
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be an ocp.problem.Problem, got {type(problem).__name__}")
@@ -485,79 +623,20 @@ def solve(
         jit = grid.n_elements >= JIT_AUTO_ELEMENTS
     if not isinstance(jit, (bool, np.bool_)):
         raise ValueError(f"jit must be a bool or 'auto', got {jit!r}")
-    t_build = time.perf_counter()
-    tr = transcribe(problem, grid, jit=jit)
-    _check_transcribed_path(tr)
-    opts = ipopt.nlpsol_options()
-    opts.update(tr.derivatives)
-    stop = _StopFlag()
-    report = None if not progress else (_print_progress if progress is True else progress)
-    cb = _Progress(tr, report, stop)
-    opts["iteration_callback"] = cb
-    nlp_solver = _build_solver(tr, opts, ipopt)
-    build_time = time.perf_counter() - t_build
-
-    init_stats: dict[str, Any] = {"init": init if isinstance(init, str) else f"solution:{init.method}"}
-    t_init = time.perf_counter()
-    if isinstance(init, Solution):
-        x0 = guess_from_solution(tr, init)
-    elif init == "rest":
-        x0 = rest_guess(tr)
-    elif init == "explicit":
-        guess = explicit_guess(problem)
-        init_stats["init_explicit_status"] = guess.status
-        init_stats["init_explicit_t_end_s"] = float(guess.t[-1])
-        x0 = guess_from_solution(tr, guess)
-    else:  # cascade
-        coarse = solve(problem, grid.halved(), init="rest", ipopt=ipopt, jit=jit)
-        if coarse.status == INTERRUPTED_STATUS:  # what exists is the coarse iterate
-            coarse.stats["interrupted_in"] = f"cascade: the N = {grid.halved().N} solve"
-            return coarse
-        init_stats["init_iterations"] = coarse.stats["iterations"]
-        init_stats["init_status"] = coarse.status
-        init_stats["init_wall_time_s"] = coarse.stats["wall_time_s"]
-        x0 = guess_from_solution(tr, coarse)
-    init_time = time.perf_counter() - t_init
-
-    t0 = time.perf_counter()
-    with _sigint_requests_stop(stop):
-        result = nlp_solver(x0=x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
-    wall = time.perf_counter() - t0
-    st = nlp_solver.stats()
-    x_opt = np.asarray(result["x"], dtype=float).ravel()
-    g_opt = np.asarray(result["g"], dtype=float).ravel()
-    status = str(st.get("return_status", "unknown"))
-    fg_keys = [k for k in st if k.startswith("t_wall_nlp_")]
-    viol = float(np.max(np.concatenate([[0.0], tr.lbg - g_opt, g_opt - tr.ubg])))
-    stats: dict[str, Any] = {
-        "iterations": int(st.get("iter_count", -1)),
-        "objective": float(result["f"]),
-        "wall_time_s": wall,
-        "build_time_s": build_time,
-        "init_time_s": init_time,
-        "t_wall_nlp_fg": float(sum(st[k] for k in fg_keys)),
-        "t_wall_nlp": {k: float(st[k]) for k in fg_keys},
-        "constraint_violation": viol,
-        "n_variables": tr.layout.n_w,
-        "n_constraints": int(tr.lbg.size),
-        "field_scale_H0": tr.field_scale,
-    }
-    stats.update(init_stats)
-    interrupted = stop.requested
-    if interrupted:
-        stats.update(_skipped_resimulation("interrupted"))
-    elif status in NO_RESIM_STATUSES or not np.all(np.isfinite(x_opt)):
-        stats.update(_skipped_resimulation(f"Ipopt status {status}"))
-    else:
-        try:
-            stats.update(resimulate(tr, x_opt))
-        except KeyboardInterrupt:
-            interrupted = True
-            stats.update(_skipped_resimulation("interrupted"))
-    outcome = ipopt_outcome(status, interrupted)
-    sol_status = outcome.pop("status")
-    stats.update(outcome)
-    sol = tr.solution_from(x_opt, stats)
-    sol.status = sol_status
-    sol.success = bool(outcome["success"])
-    return sol
+    if explicit is not None and not isinstance(explicit, Solution):
+        raise ValueError(f"explicit must be a Solution or None, got {type(explicit).__name__}")
+    built = _build(problem, grid, ipopt, progress, bool(jit))
+    built.explicit = explicit
+    starts = _fallback_starts(problem, init) if fallback else [init]
+    sol = _solve_unjudged(built, starts)
+    if not sol.success and sol.status != INTERRUPTED_STATUS and sol.stats.get("return_status") in FIELD_BOUND_STATUSES:
+        number = field_bound_hint(problem, built.explicit)
+        if number:
+            sol.stats["hint"] = f"{sol.stats['hint']}; {number}"
+    if not verdict:
+        return sol
+    try:
+        return with_verdict(sol, judge(sol, problem))
+    except KeyboardInterrupt:  # during the verdict: the run stops, the iterate is not judged
+        stats = {**sol.stats, "interrupted": True, "hint": INTERRUPTED_HINT, "resim_status": "skipped: interrupted"}
+        return replace(sol, status=INTERRUPTED_STATUS, success=False, stats=stats)

@@ -18,27 +18,22 @@ Writes ``OUT/`` (``results/controllability/`` by default):
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 import time
 from pathlib import Path as FsPath
 from typing import Any
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from models.linearize import KALMAN_RANK_RTOL, kalman_matrix  # noqa: E402
-from models.params import SwimmerParams  # noqa: E402
-from models.swimmer import build_model  # noqa: E402
-from ocp import linear  # noqa: E402
-from ocp.collocation import Grid  # noqa: E402
-from ocp.problem import Problem  # noqa: E402
-from ocp.solution import atomic_write_text, to_json  # noqa: E402
-from ocp.solver import solve  # noqa: E402
-from scenarios.progress import progress as progress_bar  # noqa: E402
+from models.linearize import KALMAN_RANK_RTOL, kalman_matrix, linearise
+from models.params import SwimmerParams
+from models.swimmer import build_model
+from ocp import linear
+from ocp.collocation import Grid
+from ocp.files import atomic_write, atomic_write_text, to_json
+from ocp.problem import Problem
+from ocp.solver import solve
+from scenarios.progress import progress as progress_bar
 
 ALPHA0_RAD: float = math.pi / 4
 """Rest angle of the studied swimmer (rad), the project's default."""
@@ -80,15 +75,10 @@ FIGURE_DPI: int = 110
 
 
 def _save_figure(fig: Any, path: FsPath) -> None:
-    """savefig through a temporary file in the same folder, then rename (atomic)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
+    """savefig atomically (ocp.files.atomic_write), then close the figure."""
     try:
-        fig.savefig(tmp, dpi=FIGURE_DPI)
-        os.replace(tmp, path)
+        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=FIGURE_DPI))
     finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
         plt.close(fig)
 
 
@@ -151,7 +141,7 @@ def _kalman(out: FsPath, progress: bool) -> dict[str, Any]:
 
 def _structure(params: SwimmerParams) -> dict[str, Any]:
     """The full linearisation at rest: how many of the 5 states a field can move."""
-    lin = linear.linear_system(params)
+    lin = linearise(params)
     K = kalman_matrix(lin.A, lin.B)
     Kn = K / np.linalg.norm(K, axis=0)
     s = np.linalg.svd(Kn, compute_uv=False)
@@ -164,8 +154,8 @@ def _structure(params: SwimmerParams) -> dict[str, Any]:
     return {
         "A_nd": lin.A,
         "B_nd": lin.B,
-        "pi2_rank": lin.kalman_rank,
-        "pi2_singular_values": lin.kalman_singular_values,
+        "pi2_rank": lin.pi2_rank,
+        "pi2_singular_values": lin.pi2_singular_values,
         "full_kalman_singular_values_scaled": s,
         "full_kalman_rank": rank,
         "static_gain_xy_theta_nd": gain,
@@ -174,7 +164,7 @@ def _structure(params: SwimmerParams) -> dict[str, Any]:
 
 
 def _energies(params: SwimmerParams) -> dict[str, Any]:
-    lin = linear.linear_system(params)
+    lin = linearise(params)
     sc = params.scales
     rows = []
     for T_tau in ENERGY_HORIZONS_TAU:
@@ -271,7 +261,7 @@ def _ellipses(out: FsPath, params: SwimmerParams) -> dict[str, Any]:
     axes[0].grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     # semi-axes against T: continuous Gramian (any N) and the N-interval ZOH one
-    lin = linear.linear_system(params)
+    lin = linearise(params)
     T_grid = np.logspace(-2, 2, 41)
     cont = np.array([np.sqrt(np.linalg.eigvalsh(linear.continuous_gramian_nd(lin.A, lin.B, t))) for t in T_grid])
     cont *= sc.length_um / math.sqrt(sc.energy_mT2_s) * math.sqrt(UNIT_ENERGY_MT2_S)
