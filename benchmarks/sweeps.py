@@ -37,7 +37,7 @@ from typing import Any
 
 import pandas as pd
 
-from ocp.solution import atomic_write_text, to_json
+from ocp.files import atomic_write_text, to_json
 from scenarios.sweep import run_sweep
 from scenarios.sweep_spec import SweepSpec, spec_from_dict
 

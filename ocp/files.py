@@ -1,6 +1,6 @@
 """Writing result files so that none is ever lost or half-written.
 
-* :func:`atomic_write_text` and :func:`atomic_write`: a file is written under a hidden
+* :func:`atomic_write_text`, :func:`atomic_write_bytes` and :func:`atomic_write`: a file is written under a hidden
   temporary name in its own folder, then renamed into place (a rename within a folder is
   atomic), so a reader sees the old file or the new one, never a part;
 * :func:`to_json`: JSON text of results (numpy converted, NaN/inf as null);
@@ -44,16 +44,21 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], Any]) -> None:
         raise
 
 
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically, flushed to disk before the rename."""
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically, flushed to disk before the rename."""
 
     def write(tmp: str) -> None:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        with open(tmp, "wb") as fh:
+            fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
 
     atomic_write(path, write)
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically, flushed to disk before the rename."""
+    atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def jsonable(value: Any) -> Any:
@@ -130,4 +135,4 @@ class StagedFolder:
         shutil.rmtree(self.dir, ignore_errors=True)
 
 
-__all__ = ["atomic_write", "atomic_write_text", "jsonable", "to_json", "process_umask", "StagedFolder"]
+__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "jsonable", "to_json", "process_umask", "StagedFolder"]

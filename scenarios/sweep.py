@@ -39,20 +39,17 @@ import contextlib
 import io
 import math
 import os
-import signal
 import sys
-import tempfile
-import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
-from types import FrameType
 from typing import Any
 
 import pandas as pd
 
-from ocp.solution import to_json
+from ocp.files import atomic_write_bytes, to_json
+from ocp.interrupts import stop_signals_deferred
 from scenarios.sweep_cells import (
     CELL_OK,
     META_COLUMNS,
@@ -76,51 +73,6 @@ SCHEDULER_CONNECT_TIMEOUT_S: float = 30.0
 """How long connecting to an existing scheduler may take (s)."""
 CLUSTER_CLOSE_TIMEOUT_S: float = 20.0
 """How long shutting the local cluster down may take (s)."""
-
-
-# ---- files ---------------------------------------------------------------------------------
-def atomic_write_bytes(path: FsPath, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder, then rename
-    (the bytes counterpart of :func:`ocp.solution.atomic_write_text`, and the file made
-    readable as the umask allows, as the other result files)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-@contextlib.contextmanager
-def _sigint_deferred() -> Iterator[list[int]]:
-    """Within the block a SIGINT is recorded in the yielded list instead of raised (main
-    thread only); the caller raises KeyboardInterrupt after its bookkeeping."""
-    caught: list[int] = []
-    if threading.current_thread() is not threading.main_thread():
-        yield caught
-        return
-
-    def handler(signum: int, frame: FrameType | None) -> None:
-        caught.append(signum)
-
-    previous = signal.signal(signal.SIGINT, handler)
-    try:
-        yield caught
-    finally:
-        signal.signal(signal.SIGINT, previous if previous is not None else signal.SIG_DFL)
 
 
 def _plain(v: Any) -> Any:
@@ -158,9 +110,10 @@ class SweepTable:
         return df
 
     def write(self, order: Sequence[str]) -> bool:
-        """Rewrite table.parquet and table.csv from the rows, both atomically, with Ctrl-C
-        deferred until both are written; returns whether a Ctrl-C came meanwhile."""
-        with _sigint_deferred() as late:
+        """Rewrite table.parquet and table.csv from the rows, both atomically, with stop
+        requests (Ctrl-C, SIGTERM) deferred until both are written; returns whether one
+        came meanwhile."""
+        with stop_signals_deferred() as late:
             df = self.frame(order)
             buf = io.BytesIO()
             df.to_parquet(buf, index=False)
@@ -345,7 +298,7 @@ def run_sweep(
         + (f"; {len(dropped)} rows of cells no longer in the sweep dropped" if dropped else "")
     )
     folder.mkdir(parents=True, exist_ok=True)
-    with _sigint_deferred() as late:
+    with stop_signals_deferred() as late:
         atomic_write_bytes(folder / SPEC_FILE, spec.text.encode("utf-8"))
     if late:
         raise KeyboardInterrupt
@@ -453,7 +406,7 @@ def run_sweep(
     )
     # the best cells and the figure of the rows there are, also after Ctrl-C (a second
     # Ctrl-C waits the second or so the figure takes)
-    with _sigint_deferred() as late:
+    with stop_signals_deferred() as late:
         from scenarios import sweep_plots
 
         df = table.frame(order)
@@ -464,7 +417,7 @@ def run_sweep(
     if late:
         interrupted = True
         meta["status"] = "interrupted"
-    with _sigint_deferred() as late:
+    with stop_signals_deferred() as late:
         atomic_write_bytes(folder / SWEEP_JSON, to_json(meta).encode("utf-8"))
     interrupted = interrupted or bool(late)
     return SweepOutcome(folder, len(spec.cells), prog.finished, kept, failed, interrupted, meta)

@@ -2,8 +2,8 @@
 
 The figure metric is that of the last kind of the sweep that has one (``ocp``: the field
 energy ∫|H|² dt in mT²·s); a cell counts as a result when its ``cell_status`` is "ok" and
-the kind's ``ok`` columns are all true (``ocp``: Ipopt converged and the re-simulation
-agrees). Axes whose values are not all numbers (the scenario, a list-valued axis) make
+the kind's ``ok`` columns are all true (``explicit`` and ``ocp``: the Solution's verdict,
+``verified``: it converged and its fields, re-simulated, do what it claims). Axes whose values are not all numbers (the scenario, a list-valued axis) make
 categories, one line or one panel each; one numeric axis gives lines (metric, peak field,
 min D and, when computed, the Kalman σ₂ against it), two give heatmaps. Angles (keys
 ending in ``_rad``) are drawn in degrees.
@@ -22,6 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from ocp.files import atomic_write  # noqa: E402
 from scenarios.sweep_cells import CELL_OK, CellKind  # noqa: E402
 from scenarios.sweep_spec import SCENARIO_AXIS, SweepSpec  # noqa: E402
 
@@ -136,14 +137,10 @@ def write_figure(spec: SweepSpec, df: pd.DataFrame, path: FsPath) -> bool:
     if kind is None or not 1 <= len(nums) <= 2:
         return False
     fig = line_figure(spec, df, kind, cats, nums[0]) if len(nums) == 1 else heatmap_figure(spec, df, kind, cats, nums)
-    partial = path.with_name(f".{path.stem}.partial{path.suffix}")
     try:
-        fig.savefig(partial, dpi=FIGURE_DPI)
-        partial.replace(path)
+        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=FIGURE_DPI))
     finally:
         plt.close(fig)
-        if partial.exists():
-            partial.unlink()
     return True
 
 
@@ -190,7 +187,7 @@ def line_figure(spec: SweepSpec, df: pd.DataFrame, kind: CellKind, cats: list[st
     axes[0].legend(fontsize=7, ncol=2)
     axes[0].set_title(
         f"sweep {spec.name}: star = least {kind.name} energy per {' '.join(cats) or 'sweep'}; "
-        "x = not a result (solver or re-simulation)",
+        "x = not verified (solver failed or re-simulation disagrees)",
         fontsize=9,
     )
     axes[-1].set_xlabel(xlabel)
