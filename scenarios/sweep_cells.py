@@ -10,8 +10,9 @@ A kind is one :class:`CellKind`: a function of a :class:`CellContext` returning 
 (physical units, as in the rest of the package), the list of those columns (so that failed
 cells have the same schema) and the column a figure minimises. The built-in kinds are
 ``explicit`` (the paper's explicit tracking), ``ocp`` (the energy-optimal steering, warm
-started as the scenario says) and ``kalman`` (the Π₂ Kalman singular values of the
-linearisation at rest, from :mod:`ocp.linear`). A new kind (a gait, a long-range plan) is one
+started as the scenario says), both with their Solution's verdict (:mod:`ocp.verdict`:
+``verified``, the reason, the re-simulated error), and ``kalman`` (the Π₂ Kalman singular
+values of the linearisation at rest, from :mod:`models.linearize`). A new kind (a gait, a long-range plan) is one
 function and one entry of :data:`KINDS`; a kind that needs settings of its own reads them
 from a top-level table of the cell's data named by ``CellKind.table``, which is kept out of
 the scenario.
@@ -30,16 +31,14 @@ from functools import cached_property
 from types import MappingProxyType
 from typing import Any
 
-from models.swimmer import SwimmerModel
+from models.linearize import linearise
+from models.swimmer import SwimmerModel, build_model
 from ocp.problem import Problem
 from ocp.solution import Solution
 from ocp.solver import INTERRUPTED_STATUS, solve
+from ocp.verdict import judge, with_verdict
 from scenarios.registry import Scenario, scenario_from_dict
 
-RESIM_AGREE_ELL: float = 1e-3
-"""A collocation optimum counts as re-simulated within tolerance when CVODES, fed its
-fields, stays within this distance (units ℓ) of the planned trajectory: the accuracy the
-default grid was chosen for (see ocp.collocation.Grid and the README)."""
 CELL_MAX_WALL_TIME_S: float = 1e6
 """Ipopt's wall-time limit in a cell (s): in effect none. A wall-time limit would make a
 cell's row depend on how loaded its machine was; cells end by Ipopt's iteration limit
@@ -79,19 +78,21 @@ class CellContext:
         return scenario_from_dict(self.name, data, self.source)
 
     @cached_property
-    def problem(self) -> Problem:
-        """The scenario's optimal-control problem (it owns the one model of the cell)."""
-        return self.scenario.problem()
-
-    @property
     def model(self) -> SwimmerModel:
-        """The swimmer's CasADi Functions, built once per cell."""
-        return self.problem.model
+        """The swimmer's CasADi Functions, built once per cell and handed to every kind."""
+        return build_model(self.scenario.params)
+
+    @cached_property
+    def problem(self) -> Problem:
+        """The scenario's optimal-control problem, on the cell's model."""
+        return self.scenario.problem(model=self.model)
 
     @cached_property
     def explicit(self) -> Solution:
-        """The explicit method on the scenario (also the ocp's warm start)."""
-        return self.scenario.explicit_solution(self.model)
+        """The explicit method on the scenario, judged by re-simulation (ocp.verdict); also
+        the ocp's warm start."""
+        ex = self.scenario.explicit_solution(self.model)
+        return with_verdict(ex, judge(ex, model=self.model))
 
     def __getstate__(self) -> dict[str, Any]:
         # Ship the validated scenario, not the model or solutions: the worker builds those.
@@ -139,62 +140,52 @@ class CellKind:
 
 # ---- the built-in kinds -------------------------------------------------------------------
 EXPLICIT_COLUMNS: tuple[str, ...] = (
-    "status", "success", "t_end_s", "energy_mT2_s", "max_field_mT", "max_tracking_error_um", "min_D",
+    "status", "success", "verified", "verdict", "t_end_s", "energy_mT2_s", "max_field_mT",
+    "max_tracking_error_um", "min_D", "resim_error_um",
 )
 OCP_COLUMNS: tuple[str, ...] = (
-    "status", "success", "return_status", "objective", "energy_mT2_s", "max_field_mT", "min_D",
-    "max_tracking_error_um", "resim_error_um", "resim_agrees", "iterations", "wall_time_s", "init", "hint",
+    "status", "success", "verified", "verdict", "return_status", "objective", "energy_mT2_s", "max_field_mT",
+    "min_D", "max_tracking_error_um", "resim_error_um", "open_loop_growth", "iterations", "wall_time_s", "init",
+    "hint",
 )
 KALMAN_COLUMNS: tuple[str, ...] = ("rank", "sigma1", "sigma2")
 
 
 def explicit_cell(ctx: CellContext) -> dict[str, Any]:
-    """The paper's explicit method: where it stops, its energy, peak field and min D."""
+    """The paper's explicit method: where it stops, its verdict, energy, peak field, min D."""
     s = ctx.explicit.summary()
     return {k: s.get(k) for k in EXPLICIT_COLUMNS}
 
 
 def ocp_cell(ctx: CellContext) -> dict[str, Any]:
-    """The energy-optimal steering with the scenario's settings (``ocp.solver.solve``),
-    warm-started from the explicit method when the scenario says ``init = "explicit"``,
-    with no wall-time limit (see CELL_MAX_WALL_TIME_S)."""
+    """The energy-optimal steering with the scenario's settings, as ``python -m scenarios
+    solve`` runs it (``ocp.solver.solve`` with the fallback starts and the explicit method's
+    Solution), with no wall-time limit (see CELL_MAX_WALL_TIME_S). The row's ``verified``,
+    ``verdict`` and ``resim_error_um`` are the Solution's verdict (ocp.verdict.judge)."""
     sc = ctx.scenario
     settings = sc.ocp
-    init: Any = ctx.explicit if settings.init == "explicit" else settings.init
     ipopt = replace(sc.ipopt(settings), max_wall_time_s=CELL_MAX_WALL_TIME_S)
-    sol = solve(ctx.problem, settings.grid, init=init, ipopt=ipopt)
+    sol = solve(ctx.problem, settings.grid, init=settings.init, ipopt=ipopt, fallback=True, explicit=ctx.explicit)
     if sol.status == INTERRUPTED_STATUS:  # Ctrl-C in a serial run: not a result
         raise KeyboardInterrupt
     s = sol.summary()
-    err_ell = s.get("resim_error_ell")
-    out = {k: s.get(k) for k in OCP_COLUMNS if k in s}
-    out.update(
-        {
-            "return_status": sol.stats.get("return_status"),
-            "resim_agrees": bool(err_ell is not None and err_ell <= RESIM_AGREE_ELL),
-            "init": sol.stats.get("init"),
-            "hint": sol.stats.get("hint", ""),
-        }
-    )
-    return out
+    return {k: s.get(k) for k in OCP_COLUMNS}
 
 
 def kalman_cell(ctx: CellContext) -> dict[str, Any]:
     """Π₂ Kalman rank and singular values at rest (dimensionless, unit-normalised columns
-    of K; see :mod:`ocp.linear`) of the cell's swimmer."""
-    from ocp.linear import linear_system  # here: it loads cvxpy, seconds that other kinds need not pay
-
-    lin = linear_system(ctx.model)
-    s = lin.kalman_singular_values
-    return {"rank": int(lin.kalman_rank), "sigma1": float(s[0]), "sigma2": float(s[1])}
+    of K; see :mod:`models.linearize`) of the cell's swimmer."""
+    lin = linearise(ctx.model)
+    s = lin.pi2_singular_values
+    return {"rank": int(lin.pi2_rank), "sigma1": float(s[0]), "sigma2": float(s[1])}
 
 
 KINDS: Mapping[str, CellKind] = MappingProxyType(
     {
         k.name: k
         for k in (
-            CellKind("explicit", explicit_cell, EXPLICIT_COLUMNS, metric="energy_mT2_s", ok=("success",)),
-            CellKind("ocp", ocp_cell, OCP_COLUMNS, metric="energy_mT2_s", ok=("success", "resim_agrees")),
+            CellKind("explicit", explicit_cell, EXPLICIT_COLUMNS, metric="energy_mT2_s", ok=("verified",)),
+            CellKind("ocp", ocp_cell, OCP_COLUMNS, metric="energy_mT2_s", ok=("verified",)),
             CellKind("kalman", kalman_cell, KALMAN_COLUMNS),
         )
     }
