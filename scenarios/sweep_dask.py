@@ -24,14 +24,32 @@ CELL_WORKER_DEATHS: int = 3
 """A cell is recorded as failed once this many workers died while running it (local
 cluster; an existing cluster applies its own ``distributed.scheduler.allowed-failures``)."""
 POLL_S: float = 0.05
-"""How often the driver looks for finished cells (s); the workers never wait for it, the
-scheduler queues the next cells on them."""
+"""How often the driver looks for finished cells (s; a look is local to the client, no
+message); the workers never wait for it, the scheduler queues the next cells on them."""
+WORKER_CHECK_S: float = 1.0
+"""How often the driver asks the scheduler which workers there are (s): for the "worker
+left" lines and the running count (a round trip to the scheduler each time)."""
 RESULT_TIMEOUT_S: float = 10.0
 """How long fetching a finished cell's row may take (s) before the driver looks again (its
 worker may have died holding it: the cell then runs again)."""
 WORKER_SATURATION: float = 1.0
 """Cells sent to a worker per thread (Dask's default 1.1 queues a second cell on a 1-thread
 worker; the round trip it saves is milliseconds against cells of seconds)."""
+LOW_OVERHEAD_CONFIG: dict[str, object] = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+}
+"""Dask settings of the local cluster that cut its own CPU use, which competes with the cells
+for the cores. Dask's statistical profiler samples every thread's stack every 10 ms (about
+0.5 s of worker CPU per 3 s cell); the event-loop health tick (20 ms), the memory monitor
+(100 ms) and the system monitor (500 ms) run in the driver (scheduler and nannies) and in
+every worker. Measured on an idle 1-worker cluster: 47 ms/s of driver CPU and 25 ms/s of
+worker CPU with Dask's defaults, 9 and 5 ms/s with these. What they cost: the dashboard's
+profile page is empty and its system plots are coarser, a blocked event loop is noticed
+within a second instead of 20 ms, and a worker's memory limit is enforced within 1 s
+instead of 0.1 s."""
 DASHBOARD_ADDRESS: str = ":8787"
 """The local cluster's dashboard (the next free port when taken)."""
 
@@ -48,11 +66,13 @@ class IgnoreSigint(WorkerPlugin):
 
 
 def start_local_cluster(workers: int, worker_deaths: int = CELL_WORKER_DEATHS) -> tuple[LocalCluster, Client]:
-    """A LocalCluster of ``workers`` processes with one thread each (quiet logs), and its
-    client; its workers ignore SIGINT; a cell is failed after ``worker_deaths`` deaths."""
+    """A LocalCluster of ``workers`` processes with one thread each (quiet logs, the
+    settings of LOW_OVERHEAD_CONFIG), and its client; its workers ignore SIGINT; a cell is
+    failed after ``worker_deaths`` deaths."""
     if isinstance(worker_deaths, bool) or not isinstance(worker_deaths, int) or worker_deaths < 1:
         raise ValueError(f"worker_deaths must be a positive integer, got {worker_deaths!r}")
     config = {
+        **LOW_OVERHEAD_CONFIG,
         "distributed.scheduler.allowed-failures": worker_deaths - 1,
         # one cell per worker thread at a time: when a worker dies, the cells it held get a
         # strike towards "kills workers"; with nothing queued on it, only the running one does
@@ -89,13 +109,17 @@ def execute_dask(client: Any, tasks: Sequence[CellTask], sink: RowSink, progress
     by_key = {f"sweep-cell-{t.key}": t for t in tasks}
     futures = [client.submit(run_cell, t, key=k, pure=False) for k, t in by_key.items()]
     ac = as_completed(futures, raise_errors=False)
-    workers = set(client.nthreads())
+    nthreads = client.nthreads()
+    workers = set(nthreads)
+    checked = time.monotonic()
     try:
         while not ac.is_empty():
             batch = ac.next_batch(block=False) if ac.has_ready() else []
             if not batch:
                 time.sleep(POLL_S)
-                nthreads = client.nthreads()
+                if time.monotonic() - checked < WORKER_CHECK_S:
+                    continue
+                nthreads, checked = client.nthreads(), time.monotonic()
                 now = set(nthreads)
                 for w in sorted(workers - now):
                     log(f"[{progress.name}] worker {w} left; its cells are run again elsewhere")
@@ -123,7 +147,7 @@ def execute_dask(client: Any, tasks: Sequence[CellTask], sink: RowSink, progress
                 rows.append((task, row))
                 fut.release()
             if rows:
-                progress.running = min(sum(client.nthreads().values()), len(futures) - progress.finished - len(rows))
+                progress.running = min(sum(nthreads.values()), len(futures) - progress.finished - len(rows))
                 sink(rows)
     finally:
         pending = [f for f in futures if f.status == "pending"]
