@@ -15,6 +15,7 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -54,11 +55,14 @@ SLOW = """
 base = "line"
 compute = ["ocp"]
 [set]
-"ocp.N" = 60
+"ocp.N" = 30
 [axes]
-"swimmer.alpha0_rad" = [0.6, 0.7, 0.8, 0.9]
+"swimmer.alpha0_rad" = [0.6, 0.7, 0.8]
 """
-"""Four cells of about a second each (N = 60): long enough to be killed or interrupted in."""
+"""Three cells of about 2 s of CPU each (N = 30; the explicit warm start and two verdicts
+included): long enough to be killed or interrupted in (the kill and the interrupt follow a
+finished row by milliseconds), few enough to keep the tests short. Three is the fewest that
+leaves a cell queued behind the two running ones when the first row appears."""
 
 
 def _write(tmp_path: Path, name: str, text: str) -> Path:
@@ -233,7 +237,7 @@ def test_cell_that_kills_its_workers_is_recorded_failed(tmp_path, cluster_client
     assert plan(spec, rows, retry_failed=True) == ([victim.index], 5)
 
 
-# ---- the command line: kill a worker, interrupt and resume -----------------------------------
+# ---- fault tolerance; the command line: interrupt and resume -------------------------------
 def _start(spec: Path, out: Path, workers: int) -> subprocess.Popen:
     env = {**os.environ, "MPLBACKEND": "Agg"}
     cmd = [sys.executable, "-m", "scenarios", "sweep", str(spec), "--out", str(out), "--workers", str(workers)]
@@ -252,25 +256,37 @@ def _wait_for_first_row(proc: subprocess.Popen, table: Path) -> pd.DataFrame:
     raise AssertionError("no row appeared")
 
 
-def test_killing_a_worker_mid_cell_costs_only_that_cell(tmp_path):
-    spec_path = _write(tmp_path, "slow", SLOW)
-    spec = load_spec(str(spec_path))
-    folder = sweep_dir(tmp_path / "out", "slow")
-    proc = _start(spec_path, tmp_path / "out", workers=2)
-    first = _wait_for_first_row(proc, folder / TABLE_PARQUET)
-    # the worker that just finished a cell got the next one within a scheduler round trip
-    # (milliseconds; the cells last about a second): kill it mid-cell
-    victim = int(first["worker_pid"].iloc[0])
-    os.kill(victim, signal.SIGKILL)
-    killed_at = pd.Timestamp.now(tz="UTC")
-    stdout, stderr = proc.communicate(timeout=SUBPROCESS_TIMEOUT_S)
-    assert proc.returncode == 0, stderr
-    assert re.search(r"worker tcp://\S+ left", stdout), stdout
-    df = _assert_whole(folder)
+def test_killing_a_worker_mid_cell_costs_only_that_cell(tmp_path, cluster_client):
+    """SIGKILL to a worker's PID while the sweep runs (on the module's cluster: no second
+    cluster to start): the sweep completes, each cell has exactly one row, the files parse."""
+    spec = load_spec(str(_write(tmp_path, "slow", SLOW)))
+    table = sweep_dir(tmp_path / "out", "slow") / TABLE_PARQUET
+    killed: dict[str, object] = {}
+
+    def kill_after_first_row() -> None:
+        # the worker that just finished a cell got the next one within a scheduler round
+        # trip (milliseconds; the cells last seconds): kill it mid-cell
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < SUBPROCESS_TIMEOUT_S and not table.exists():
+            time.sleep(0.02)
+        if table.exists():
+            killed["pid"] = int(pd.read_parquet(table)["worker_pid"].iloc[0])
+            os.kill(killed["pid"], signal.SIGKILL)
+            killed["at"] = pd.Timestamp.now(tz="UTC")
+
+    killer = threading.Thread(target=kill_after_first_row, daemon=True)
+    killer.start()
+    lines: list[str] = []
+    out = run_sweep(spec, tmp_path / "out", client=cluster_client, progress=False, log=lines.append, figures=False)
+    killer.join(timeout=SUBPROCESS_TIMEOUT_S)
+    assert "pid" in killed, "no row appeared"
+    assert not out.interrupted and out.ran == len(spec.cells) and not out.failed_keys
+    assert any(re.search(r"worker tcp://\S+ left", line) for line in lines), lines
+    df = _assert_whole(out.folder)
     assert sorted(df["key"]) == sorted(c.key for c in spec.cells)  # each cell exactly once
     assert set(df["cell_status"]) == {CELL_OK}
-    later = df[pd.to_datetime(df["finished_at"]) > killed_at]
-    assert len(later) >= 1 and victim not in set(later["worker_pid"])
+    later = df[pd.to_datetime(df["finished_at"]) > killed["at"]]
+    assert len(later) >= 1 and killed["pid"] not in set(later["worker_pid"])
 
 
 def test_interrupt_then_resume_runs_only_the_missing_cells(tmp_path):
