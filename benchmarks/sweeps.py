@@ -13,7 +13,8 @@ times through :func:`scenarios.sweep.run_sweep`, each into a fresh folder:
   machine does not distort, CPU overhead per cell = (CPU of the driver process, which holds
   the scheduler, + CPU of the workers − Σ CPU of the cells' own threads) / cells;
 * on a LocalCluster of 2 workers (one per core): throughput = cells / run wall time, against
-  the serial run's.
+  the serial run's; and, what a loaded machine does not distort, the same ratio estimated
+  from the CPU each run spends per cell (:func:`cpu_bound_speedup`).
 
 "run wall time" starts when the first cell is submitted (the cluster is up and its workers
 have imported the cell code) and ends when the last row is on disk; the times including the
@@ -108,6 +109,17 @@ def measure(label: str, spec: SweepSpec, workers: int, run: Callable[[FsPath], A
     }
 
 
+def cpu_bound_speedup(serial: dict[str, Any], parallel: dict[str, Any], cores: int = 2) -> float:
+    """Throughput of ``parallel`` over ``serial`` if ``cores`` cores were free for the run and
+    CPU were all a cell needs: each run's CPU per cell (the cells' own threads + the CPU
+    overhead per cell) is what a core spends on a cell, so the ratio is
+    cores·(serial CPU per cell) / (parallel CPU per cell). Unlike the wall-time speedup it
+    does not depend on what else the machine runs (the scheduler's share of a core is in the
+    overhead, so a third process is accounted for only through its CPU)."""
+    per_cell = {k: r["cell_cpu_s_mean"] + r["cpu_overhead_per_cell_s"] for k, r in (("s", serial), ("p", parallel))}
+    return cores * per_cell["s"] / per_cell["p"] if per_cell["p"] > 0 else math.nan
+
+
 def run(quick: bool = False, log: Callable[[str], None] = print, cells: int = N_CELLS) -> dict[str, Any]:
     """The three runs (serial, 1 worker, 2 workers) of ``cells`` cells and the targets;
     JSON-ready (the speedup target is the issue's for 20 cells)."""
@@ -131,6 +143,7 @@ def run(quick: bool = False, log: Callable[[str], None] = print, cells: int = N_
         runs.append(r)
     serial, one, two = runs
     speedup = two["throughput_cells_per_s"] / serial["throughput_cells_per_s"]
+    speedup_cpu = cpu_bound_speedup(serial, two)
     speedup_startup = two["throughput_with_startup_cells_per_s"] / serial["throughput_with_startup_cells_per_s"]
     frac = one["overhead_per_cell_s"] / NOMINAL_CELL_S
     frac_cpu = one["cpu_overhead_per_cell_s"] / NOMINAL_CELL_S
@@ -153,6 +166,13 @@ def run(quick: bool = False, log: Callable[[str], None] = print, cells: int = N_
             "unit": "x",
             "met": bool(speedup >= TARGET_SPEEDUP),
         },
+        {
+            "target": f"2 workers >= {TARGET_SPEEDUP:g}x the serial throughput ({len(spec.cells)} cells; "
+            "CPU-bound estimate for 2 free cores)",
+            "measured": speedup_cpu,
+            "unit": "x",
+            "met": bool(speedup_cpu >= TARGET_SPEEDUP),
+        },
     ]
     return {
         "quick": False,
@@ -161,6 +181,7 @@ def run(quick: bool = False, log: Callable[[str], None] = print, cells: int = N_
         "runs": runs,
         "speedup_2_workers": speedup,
         "speedup_2_workers_with_startup": speedup_startup,
+        "speedup_2_workers_cpu_bound": speedup_cpu,
         "cpu_count": os.cpu_count(),
         "targets": targets,
     }
@@ -182,7 +203,8 @@ def format_report(data: dict[str, Any]) -> str:
     if not data.get("quick"):
         L.append(
             f"  2 workers / serial throughput: {data['speedup_2_workers']:.2f}x "
-            f"({data['speedup_2_workers_with_startup']:.2f}x counting the cluster's start-up)"
+            f"({data['speedup_2_workers_with_startup']:.2f}x counting the cluster's start-up; "
+            f"{data['speedup_2_workers_cpu_bound']:.2f}x from CPU per cell, for 2 free cores)"
         )
     for t in data["targets"]:
         L.append(f"  [{'met' if t['met'] else 'MISSED'}] {t['target']}: {t['measured']:.3g} {t['unit']}")
