@@ -973,6 +973,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.default_grid_warm:
         cfg = replace(cfg, default_grid_warm=True)
     data = run(cfg, log=lambda s: print(s, flush=True))
+    from benchmarks import sweeps  # the sweep section: benchmarks/sweeps.py
+
+    data["sweeps"] = sweeps.run(quick=cfg.quick, log=lambda s: print(s, flush=True))
+    data["sweeps"]["report"] = sweeps.format_report(data["sweeps"])
     report = format_report(data)
     if not cfg.quick:  # the gait benchmarks (benchmarks/gaits.py; quick runs of it: python -m benchmarks.gaits --quick)
         from benchmarks import gaits as gait_benchmarks
@@ -980,7 +984,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         data["gaits"] = gait_benchmarks.run(log=lambda s: print(s, flush=True))
         report += gait_benchmarks.format_report(data["gaits"])
     print()
-    print(report, end="")
+    print(report + "\n" + data["sweeps"]["report"], end="")
     out = args.out if args.out is not None else (None if cfg.quick else DEFAULT_OUT)
     if out is not None:
         data["report"] = report

@@ -1,4 +1,4 @@
-"""Command line: ``python -m scenarios {list,solve,compare,controllability,readme,gaits,execute,regression}``.
+"""Command line: ``python -m scenarios {list,solve,compare,controllability,readme,gaits,execute,sweep,regression}``.
 
 Exit status: 0 success (every optimal control verified); 1 a solver failed (Ipopt's status
 on one line); 2 bad input (the bad value named); 3 a plan was solved but not verified (its
@@ -164,6 +164,17 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Recompute Ipopt objectives per scenario and mode; --update writes tests/regression/.")
     g.add_argument("--update", action="store_true", help="write tests/regression/NAME.json")
     g.add_argument("names", nargs="*", help="scenarios (default: all)")
+
+    w = sub.add_parser("sweep", help="a design or parameter sweep on Dask (see scenarios/sweep.py)",
+                       description="Run the cells of a sweep file without a row yet; OUT/sweeps/NAME/.")
+    w.add_argument("spec", help="a sweep .toml file, or the name of a built-in one")
+    w.add_argument("--out", type=FsPath, default=DEFAULT_OUT, help="results folder (default: results)")
+    w.add_argument("--workers", type=_positive_int, help="worker processes of the local cluster (default: one per core)")
+    w.add_argument("--scheduler", metavar="ADDRESS", help="use the Dask cluster at ADDRESS (e.g. tcp://host:8786)")
+    w.add_argument("--serial", action="store_true", help="run the cells in this process, one after the other")
+    w.add_argument("--retry-failed", action="store_true", help="also run the cells recorded as failed")
+    w.add_argument("--dry-run", action="store_true", help="validate and list the cells to run; run nothing")
+    w.add_argument("--quiet", action="store_true", help="no progress output")
     return p
 
 
@@ -298,6 +309,13 @@ def _cmd_regression(args: argparse.Namespace) -> int:
     return run_regression(args.names or None, update=args.update)
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from scenarios.sweep import command
+
+    _check_out(args.out)
+    return command(args)
+
+
 def _use_file_backend() -> None:
     """Figures go to files: matplotlib's Agg backend unless MPLBACKEND says otherwise."""
     if not os.environ.get("MPLBACKEND"):
@@ -320,6 +338,7 @@ def main(argv: list[str] | None = None) -> int:
         "gaits": lambda: _cmd_gaits(args),
         "execute": lambda: _cmd_execute(args),
         "regression": lambda: _cmd_regression(args),
+        "sweep": lambda: _cmd_sweep(args),
     }[args.command]
     try:
         with sigterm_as_interrupt():
