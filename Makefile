@@ -30,6 +30,11 @@ results: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m scenarios compare line --out results --quiet || test $$? -eq 3
 	MPLBACKEND=Agg $(PY) -m scenarios compare circle --out results --quiet || test $$? -eq 3
 	MPLBACKEND=Agg $(PY) -m scenarios controllability --out results --quiet
+	MPLBACKEND=Agg $(PY) -m scenarios gaits table --hmax 50 200 --speed-curve --out results --quiet
+	MPLBACKEND=Agg $(PY) -m scenarios gaits steering --out results --quiet
+	# a long move planned but not followed (exit 3) is a finding its figures show
+	MPLBACKEND=Agg $(PY) -m scenarios solve long_line --out results --quiet || test $$? -eq 3
+	MPLBACKEND=Agg $(PY) -m scenarios compare long_line --out results --quiet || test $$? -eq 3
 	MPLBACKEND=Agg $(PY) -m scenarios execute --out results --quiet
 	MPLBACKEND=Agg nice -n 10 $(PY) -m scenarios sweep alpha0 --out results
 	$(PY) -m scenarios readme --out results

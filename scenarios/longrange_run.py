@@ -58,6 +58,10 @@ LONGRANGE_KEYS: frozenset[str] = frozenset(
     {"library", "hmax_mT", "eps_um", "mode", "theta0", "eps_study_um", "margin", "smoothness", "max_growth",
      "window", "horizon", "terminal_weight", "delta", "open_loop_check", "growth_check", "collocation_cap_s"}
 )
+EXIT_NOT_FOLLOWED: int = 3
+"""Exit status of a move planned but not followed (the verdict's "unverified")."""
+EXIT_NO_PLAN: int = 1
+"""Exit status when the planner produced no plan (a solver failure)."""
 COLLOCATION_CAP_S: float = 600.0
 """Wall-time cap of the full-horizon collocation of ``compare`` (Ipopt's max_wall_time)."""
 COLLOCATION_BUILD_ALLOWANCE_S: float = 300.0
@@ -519,8 +523,9 @@ NOT_FOR_LONGRANGE: tuple[str, ...] = ("N", "degree", "scheme", "elements", "mode
 
 
 def cmd_solve(args: Any) -> int:
-    """``python -m scenarios solve NAME`` for a long-range scenario (exit 0 followed, 1 not
-    followed or infeasible, 130 interrupted)."""
+    """``python -m scenarios solve NAME`` for a long-range scenario (exit 0 followed, 3 planned
+    but not followed by the end-to-end re-simulation, 1 no plan, 2 infeasible, 130
+    interrupted): the exit statuses of ``python -m scenarios solve``."""
     bad = [k for k in NOT_FOR_LONGRANGE if getattr(args, k, None) is not None]
     if bad:
         raise ValueError(f"option(s) {', '.join('--' + b.replace('_', '-') for b in bad)} do not apply to a long-range scenario")
@@ -540,7 +545,7 @@ def cmd_solve(args: Any) -> int:
     if run.status != "followed":
         reason = run.summary.get("methods", {}).get("longrange", {}).get("reason", "")
         print(f"[{lsc.name}] {run.status}: {reason}", file=sys.stderr)
-        return 1
+        return EXIT_NOT_FOLLOWED if run.status == "not_followed" else EXIT_NO_PLAN
     return 0
 
 
@@ -549,7 +554,8 @@ def cmd_compare(args: Any) -> int:
     lsc = get(args.name)
     table = compare_longrange(lsc, args.out, progress=not args.quiet, log=print)
     print(f"[{lsc.name}] comparison in {FsPath(args.out) / lsc.name / 'compare'}/")
-    return 0 if table["rows"].get("longrange", {}).get("status") == "followed" else 1
+    status = table["rows"].get("longrange", {}).get("status")
+    return 0 if status == "followed" else EXIT_NOT_FOLLOWED if status == "not_followed" else EXIT_NO_PLAN
 
 
 def list_lines() -> list[str]:
