@@ -17,7 +17,7 @@
   and CPU per iteration over the first iterations at N = 100 and 1600, split by Ipopt's
   timing table into function evaluations and linear algebra;
 
-then prints the tables, checks the targets of the benchmark issue (wall time, and CPU
+then prints the tables, checks the benchmark's targets (wall time, and CPU
 time where it is recorded, since the machine may be shared) and writes
 ``results/benchmark.json``. ``--quick`` does the same at tiny N in seconds (for the
 test suite; its timings mean nothing).
@@ -658,7 +658,7 @@ def _target(target: str, measured: float, unit: str, met: bool, before: float | 
 
 
 def check_targets(cfg: RunConfig, data: dict[str, Any]) -> list[dict[str, Any]]:
-    """The issue's targets, met or missed: the figure of this run ("measured", the product
+    """The benchmark's targets, met or missed: the figure of this run ("measured", the product
     as it is now) beside the old behaviour measured in the same run ("before"), and what
     limits the figure. Wall times are the targets' own; CPU figures are in the sections."""
     out: list[dict[str, Any]] = []

@@ -45,7 +45,7 @@ from scenarios.sweep_spec import SweepSpec, spec_from_dict
 DEFAULT_OUT: str = "results/benchmark_sweeps.json"
 """Where ``python -m benchmarks.sweeps`` writes its figures."""
 N_CELLS: int = 20
-"""Cells of the throughput sweep (the issue's 20-cell sweep)."""
+"""Cells of the throughput sweep (the 20-cell sweep of the throughput target)."""
 CELL_SCENARIO: str = "circle"
 CELL_N: int = 30
 """Control intervals of a benchmark cell: about 2 s of Ipopt and re-simulation on a quiet core."""
@@ -122,7 +122,7 @@ def cpu_bound_speedup(serial: dict[str, Any], parallel: dict[str, Any], cores: i
 
 def run(quick: bool = False, log: Callable[[str], None] = print, cells: int = N_CELLS) -> dict[str, Any]:
     """The three runs (serial, 1 worker, 2 workers) of ``cells`` cells and the targets;
-    JSON-ready (the speedup target is the issue's for 20 cells)."""
+    JSON-ready (the speedup target is stated for 20 cells)."""
     quiet: dict[str, Any] = {"progress": False, "log": lambda s: None, "figures": False}
     if quick:
         spec = bench_spec(QUICK_CELLS, QUICK_N, "line")

@@ -24,9 +24,9 @@ from matplotlib.animation import FuncAnimation, PillowWriter
 from matplotlib.figure import Figure
 
 from models.params import SwimmerParams
-from models.swimmer import build_model
+from models.swimmer import build_model, joint_positions
 from ocp.gait import Gait
-from ocp.plots import SWIMMER_COLOUR, joint_positions
+from ocp.plots import SWIMMER_COLOUR
 
 D_CONTOUR_POINTS: int = 161
 """Grid points per axis of the D map behind the shape loops."""

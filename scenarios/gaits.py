@@ -513,10 +513,17 @@ def _built_reference(spec: GaitSpec, out_root: FsPath) -> tuple[Gait, dict[str, 
     return (found[0], dict(lib.baseline)) if same and found else None  # type: ignore[arg-type]
 
 
+EXIT_SOLVER_FAILED: int = 1
+"""Exit status when a library's reference gait was not solved (Ipopt failed)."""
+EXIT_UNVERIFIED: int = 3
+"""Exit status when it was solved but its re-simulation disagreed (rejected)."""
+
+
 def cmd_gaits(args: Any) -> int:
     """``python -m scenarios gaits``: one library per --hmax (default the spec's bound), and
     with --speed-curve the speed-against-Hmax figure. Exit 0 when every library has its
-    reference gait verified, 1 otherwise, 130 when interrupted (what exists is saved)."""
+    reference gait verified, 3 when a reference gait was solved but not verified, 1 when one was
+    not solved, 130 when interrupted (what exists is saved): the statuses of ``solve``."""
     spec = load_spec(args.spec).with_overrides(alpha0_rad=args.alpha0_rad)
     bounds = args.hmax_mT or [spec.hmax_mT]
     specs = [spec.with_overrides(hmax_mT=h) for h in bounds]  # bad bounds fail here, before any work
@@ -529,8 +536,10 @@ def cmd_gaits(args: Any) -> int:
             return 130
         ref = s.entries[0]["name"]
         if ref not in [g.name for g in run.library.gaits]:
-            print(f"[{s.library_name}] the reference gait {ref!r} was not verified", file=sys.stderr)
-            status = 1
+            solved = any(g.name == ref and g.stats.get("success") for g in run.rejected)
+            print(f"[{s.library_name}] the reference gait {ref!r} was "
+                  + ("solved but not verified" if solved else "not solved"), file=sys.stderr)
+            status = max(status, EXIT_UNVERIFIED if solved else EXIT_SOLVER_FAILED)
     if args.speed_curve:
         speed_curve(spec, SPEED_CURVE_HMAX_MT, args.out, progress=not args.quiet, log=log)
         print(f"speed against Hmax in {FsPath(args.out) / 'gaits'}/speed_vs_hmax.png")

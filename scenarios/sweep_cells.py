@@ -158,14 +158,17 @@ def explicit_cell(ctx: CellContext) -> dict[str, Any]:
 
 
 def ocp_cell(ctx: CellContext) -> dict[str, Any]:
-    """The energy-optimal steering with the scenario's settings, as ``python -m scenarios
-    solve`` runs it (``ocp.solver.solve`` with the fallback starts and the explicit method's
-    Solution), with no wall-time limit (see CELL_MAX_WALL_TIME_S). The row's ``verified``,
-    ``verdict`` and ``resim_error_um`` are the Solution's verdict (ocp.verdict.judge)."""
+    """The energy-optimal steering with the scenario's settings, from the start ``python -m
+    scenarios solve`` takes (``OcpSettings.start()``, with the fallback starts and the explicit
+    method's Solution), with no wall-time limit (see CELL_MAX_WALL_TIME_S), on the scenario's
+    own grid: without the command's mesh refinement, so that a cell's verdict reports the
+    scenario's grid as it is. The row's ``verified``, ``verdict`` and ``resim_error_um`` are
+    the Solution's verdict (ocp.verdict.judge)."""
     sc = ctx.scenario
     settings = sc.ocp
     ipopt = replace(sc.ipopt(settings), max_wall_time_s=CELL_MAX_WALL_TIME_S)
-    sol = solve(ctx.problem, settings.grid, init=settings.init, ipopt=ipopt, fallback=True, explicit=ctx.explicit)
+    sol = solve(ctx.problem, settings.grid, init=settings.start(), ipopt=ipopt, fallback=True, explicit=ctx.explicit,
+                solver=settings.solver)
     if sol.status == INTERRUPTED_STATUS:  # Ctrl-C in a serial run: not a result
         raise KeyboardInterrupt
     s = sol.summary()

@@ -7,7 +7,7 @@ suite). What is checked are numbers with an independent truth:
   (implicit residual form, element-wise derivatives, scaled fields) transcribe the same
   NLP on the benchmark grid, so from the same rest guess they must reach the same
   objective; at these tiny N both converge to the same local optimum (checked through the
-  fields as well), and 1e-6 relative is the issue's agreement criterion, far above the
+  fields as well), and 1e-6 relative is the benchmark's agreement criterion, far above the
   Ipopt tolerance (tol = 1e-8) of both;
 * the benchmark's closed-form p_ref equals the product's Circle path (both are the same
   formula written twice, so agreement is to rounding, 1e-12 ℓ);
@@ -53,7 +53,7 @@ def test_p_ref_matches_product_circle() -> None:
     sc = BENCHMARK.params.scales
     product = BENCHMARK.path().sample(t_tau * sc.time_s) / sc.length_um
     assert np.max(np.abs(product - BENCHMARK.p_ref_nd(t_tau))) < P_REF_TOL_ELL
-    # the data: R = 0.2 ℓ, through the origin, heading +x, centre at (0, R)
+    # the benchmark problem's data: R = 0.2 ℓ, through the origin, heading +x, centre at (0, R)
     assert np.allclose(BENCHMARK.p_ref_nd(np.array([0.0, 25.0, 50.0])), [[0, 0], [0.2, 0.2], [0, 0.4]], atol=1e-15)
 
 

@@ -2,7 +2,7 @@
 
 Truths: the levels halve down to at most COARSE_N and double back up (arithmetic); on the
 benchmark problem at N = 100 the cascade and a single rest start reach the same local
-optimum (the issue's criterion, 1e-6 relative: both stop at Ipopt's tol 1e-8, and the
+optimum (the benchmark's same-optimum criterion, 1e-6 relative: both stop at Ipopt's tol 1e-8, and the
 fields agree too, so it is one optimum and not two close ones); every level is recorded,
 and the last record is the solve itself.
 """
@@ -17,7 +17,7 @@ from ocp import cascade
 from ocp.solver import solve
 
 SAME_OPTIMUM_RTOL = 1e-6
-"""Objective agreement of two solves that reach the same local optimum (the issue's criterion)."""
+"""Objective agreement of two solves that reach the same local optimum (the benchmark's same-optimum criterion)."""
 FIELD_AGREE_MT = 1e-2
 """The same optimum's fields from two starts (mT): Ipopt's tol 1e-8 on the scaled NLP leaves
 differences of ~1e-7 H₀ = 5e-5 mT; 1e-2 mT is far below the fields (~10-100 mT) and far

@@ -9,7 +9,7 @@ Truths, and where they come from:
   (E ≥ 0, with equality only there);
 * re-simulation: CVODES (rtol 1e-10) against the collocation, with the tolerance taken from the
   collocation's own grid error (the same field collocated on the same mesh at a higher
-  degree), and the issue's 1 % per-cycle criterion over 20 cycles from the start state and
+  degree), and the README's 1 % per-cycle criterion over 20 cycles from the start state and
   from rest;
 * the optimum against its initial guess: the best sinusoid's steady orbit, projected on the
   gait grid, is a feasible stroke of the same problem, so the optimum is at least as fast;

@@ -24,9 +24,9 @@ N_INTERVALS: int = 40
 TARGET_UM: tuple[float, float] = (0.1, -0.05)
 """A small target (μm), 1e-2 ℓ: deep in the linear regime."""
 DYNAMICS_TOL: float = 1e-8
-"""Required residual of the discrete dynamics, relative to |δp| (the issue's figure)."""
+"""Required residual of the discrete dynamics, relative to |δp| (the required figure)."""
 ENERGY_RTOL: float = 1e-6
-"""Required agreement of QP energy and Gramian formula (the issue's figure)."""
+"""Required agreement of QP energy and Gramian formula (the required figure)."""
 EXACT_RTOL: float = 1e-12
 """Agreement of two exact (closed-form) evaluations of the same matrix, a few hundred
 ulps: both are round-off only."""

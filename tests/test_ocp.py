@@ -110,7 +110,7 @@ def test_exact_mode_reproduces_explicit_fields(line_problem, paper_model) -> Non
         assert abs(sol.energy_mT2_s - ex.energy_mT2_s) <= 1.01 * bound, (N, sol.energy_mT2_s, ex.energy_mT2_s, bound)
     rates = np.log2(np.array(gaps[:-1]) / np.array(gaps[1:]))
     print(f"exact vs explicit: N={Ns} gap={gaps} rate={rates}")
-    assert gaps[-1] <= 1e-3  # issue: ≤ 1e-3 relative at N = 200
+    assert gaps[-1] <= 1e-3  # required: ≤ 1e-3 relative at N = 200
     assert np.all(rates > 1.5)  # measured ≈ 2 (piecewise-constant vs its interval mean)
 
 
