@@ -87,8 +87,11 @@ def write_results_readme(out_root: FsPath) -> FsPath:
         + "\nAlso here: `controllability/` (`python -m scenarios controllability`: Kalman test, "
         "minimum-energy steering of the linearisation, its check on the nonlinear model), "
         "`line/compare/` and `circle/compare/` (`python -m scenarios compare NAME`: exact tracking "
-        "against the optimal-control modes and the energy against the tube radius), and "
-        "`benchmark.json`, written by `make bench`.\n"
+        "against the optimal-control modes and the energy against the tube radius), `gaits/` "
+        "(`python -m scenarios gaits`: gait libraries, the sinusoid baseline, speed against Hmax), "
+        "`execution/` (`python -m scenarios execute`: plans executed open loop, with TVLQR and with "
+        "MPC on perturbed, noisy swimmers; its own README), `sweeps/` (`python -m scenarios sweep`: "
+        "the α0 study; its own README), and `benchmark*.json`, written by `make bench`.\n"
     )
     path = root / "README.md"
     try:
