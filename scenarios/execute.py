@@ -193,15 +193,15 @@ class PlanFailed(RuntimeError):
 
 def make_plan(sc: Scenario, log: Callable[[str], Any] = print) -> Solution:
     """The scenario's optimal plan (explicit method, then ``solve`` from the start the
-    ``solve`` command takes, ``OcpSettings.start()``), on the scenario's own grid: without
+    ``solve`` command takes, ``OcpSettings.start()``, with its fallback starts when that one
+    fails), on the scenario's own grid: without
     the command's mesh refinement, so that an open-loop unstable plan (the study's α0 = 0.1
     circle) is executed as collocated rather than refined in vain. PlanFailed unless Ipopt's
     status is accepted."""
     problem = sc.problem()
-    init: Any = sc.ocp.start()
-    if init == "explicit":
-        init = sc.explicit_solution(problem.model)
-    plan = solve(problem, sc.ocp.grid, init=init, ipopt=sc.ipopt(), solver=sc.ocp.solver)
+    explicit = sc.explicit_solution(problem.model) if sc.ocp.start() == "explicit" else None
+    plan = solve(problem, sc.ocp.grid, init=sc.ocp.start(), ipopt=sc.ipopt(), solver=sc.ocp.solver, fallback=True,
+                 explicit=explicit)
     log(f"[{sc.name}] plan: {plan.status}, {plan.stats.get('iterations')} iterations, energy {plan.energy_mT2_s:.4g} mT^2 s")
     if not plan.success:
         hint = plan.stats.get("hint", "")
