@@ -35,9 +35,8 @@ results: $(STAMP)
 	# a long move planned but not followed (exit 3) is a finding its figures show
 	MPLBACKEND=Agg $(PY) -m scenarios solve long_line --out results --quiet || test $$? -eq 3
 	MPLBACKEND=Agg $(PY) -m scenarios compare long_line --out results --quiet || test $$? -eq 3
-	# the execution study: 100 draws of open loop and TVLQR, MPC (4-14 s CPU a draw) on the first 20 of them
-	MPLBACKEND=Agg $(PY) -m scenarios execute --methods open_loop,open_loop_body,tvlqr --out results --quiet
-	MPLBACKEND=Agg $(PY) -m scenarios execute --methods mpc --draws 20 --keep --out results --quiet
+	# the execution study: 100 draws per scenario and method (MPC: 4-12 s CPU a draw, ~25 min on 2 cores)
+	MPLBACKEND=Agg $(PY) -m scenarios execute --out results --quiet
 	MPLBACKEND=Agg nice -n 10 $(PY) -m scenarios sweep alpha0 --out results
 	$(PY) -m scenarios readme --out results
 
