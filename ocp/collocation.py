@@ -32,6 +32,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field, fields
+from collections.abc import Callable
 from typing import Any
 
 import casadi as ca
@@ -504,6 +505,25 @@ class _ElementConstraints:
     nD: int
 
 
+def element_defects(Xs: Any, Xc: list[Any], Xe: Any, Cm: np.ndarray, Dm: np.ndarray,
+                    residual: Callable[[Any, Any], Any], h: Any) -> list[Any]:
+    """The collocation rows of one element of length ``h`` (τ): the model's residual at each
+    collocation state with the derivative of the element polynomial (``Cm``, from
+    ``ca.collocation_coeff``), then the continuity defect ``Xe - Σ Dm_r X_r``."""
+    d = len(Xc)
+    parts = []
+    for j in range(d):
+        zdot = Cm[0, j] * Xs
+        for r in range(d):
+            zdot = zdot + Cm[r + 1, j] * Xc[r]
+        parts.append(residual(Xc[j], zdot / h))
+    x_end = Dm[0] * Xs
+    for r in range(d):
+        x_end = x_end + Dm[r + 1] * Xc[r]
+    parts.append(Xe - x_end)
+    return parts
+
+
 @functools.lru_cache(maxsize=ELEMENT_CACHE_SIZE)
 def _element_constraints(key: _SwimmerKey, degree: int, scheme: str, tube: bool, fs: float) -> _ElementConstraints:
     """Collocation residuals, continuity, D(α_j) and the tube of one element.
@@ -528,16 +548,7 @@ def _element_constraints(key: _SwimmerKey, degree: int, scheme: str, tube: bool,
     Xc_e = [v[nx * (1 + j) : nx * (2 + j)] for j in range(d)]
     Xe = v[nx * (d + 1) : nx * (d + 2)]
     He_sym = fs * v[nx * (d + 2) :]
-    parts_e = []
-    for j in range(d):
-        zdot = Cm[0, j] * Xs
-        for r in range(d):
-            zdot = zdot + Cm[r + 1, j] * Xc_e[r]
-        parts_e.append(model.residual(Xc_e[j], zdot / q[0], He_sym))
-    x_end = Dm[0] * Xs
-    for r in range(d):
-        x_end = x_end + Dm[r + 1] * Xc_e[r]
-    parts_e.append(Xe - x_end)
+    parts_e = element_defects(Xs, Xc_e, Xe, Cm, Dm, lambda Z, Zdot: model.residual(Z, Zdot, He_sym), q[0])
     n_dyn = nx * (d + 1)
     D_args = [Xc_e[j][3:] for j in range(d)] + ([Xe[3:]] if legendre else [])
     parts_e += [model.D(a) for a in D_args]

@@ -59,7 +59,7 @@ from models.params import SwimmerParams
 from models.simulate import DEFAULT_ATOL, DEFAULT_RTOL, simulate_nd
 from models.swimmer import SwimmerModel, as_model, build_model
 from models.validation import nonnegative_number, positive_number, real_number
-from ocp.collocation import Grid, Layout, _assembly, _triplets
+from ocp.collocation import Grid, Layout, _assembly, _triplets, element_defects
 from ocp.problem import DEFAULT_ALPHA_MARGIN_RAD, DEFAULT_DELTA
 from ocp.sinusoid import SinusoidOrbit
 from ocp.files import atomic_write_text, to_json
@@ -806,16 +806,7 @@ def _build_nlp(model: SwimmerModel, grid: Grid, kind: str, field_scale: float, i
     Xe = v[nx * (d + 1) : nx * (d + 2)]
     He = fs * v[nx * (d + 2) : nx * (d + 2) + 2]
     h = v[nv - 1] * q[0]
-    parts = []
-    for j in range(d):
-        zdot = Cm[0, j] * Xs
-        for r in range(d):
-            zdot = zdot + Cm[r + 1, j] * Xc_e[r]
-        parts.append(res_lab(Xc_e[j], zdot / h, He))
-    x_end = Dm[0] * Xs
-    for r in range(d):
-        x_end = x_end + Dm[r + 1] * Xc_e[r]
-    parts.append(Xe - x_end)
+    parts = element_defects(Xs, Xc_e, Xe, Cm, Dm, lambda Z, Zdot: res_lab(Z, Zdot, He), h)
     n_dyn = nx * (d + 1)
     D_args = [Xc_e[j][3:] for j in range(d)] + ([Xe[3:]] if legendre else [])
     parts += [model.D(a) for a in D_args]
