@@ -28,25 +28,28 @@ def longrange_section(summaries: list[tuple[str, dict[str, Any]]]) -> str:
         "every field switch and ends within ε of the path's end. *max dist* and *end dist* are that re-simulation's; "
         "*wiggle* is the largest sideways excursion of the tracked point about its chord within one cycle; *ε held* the "
         "smallest tube of the ε study that was followed; *heading growth* how many times a heading error at the start "
-        "has grown by the end (open loop); times are wall-clock on a shared machine. `longrange.csv` holds the applied "
+        "has grown by the end (open loop); *re-plans* the correction's windows that were re-planned (the swimmer more "
+        "than a quarter of the plan's tube off the plan in force), of all windows; times are wall-clock on a shared machine. `longrange.csv` holds the applied "
         "field (Hx, Hy: lab frame, piecewise constant; H_par, H_perp: its body-frame value at the row's time) and the "
         "re-simulated trajectory.\n",
         "| scenario | verdict | Hmax (mT) | ε (μm) | mode | T (s) | cycles | E (mT² s) | max\\|H\\| (mT) | max dist (μm) | "
-        "end dist (μm) | wiggle (μm) | ε held (μm) | heading growth | planning (s) | correction + re-sim (s) | explicit |",
-        "|" + "---|" * 17,
+        "end dist (μm) | wiggle (μm) | ε held (μm) | heading growth | re-plans | planning (s) | correction + re-sim (s) | explicit |",
+        "|" + "---|" * 18,
     ]
     for name, s in rows:
         lr = s["methods"]["longrange"]
         ex = s["methods"].get("explicit", {})
         st = s.get("scenario", {}).get("longrange", {})
         verdict = lr.get("status", "–")
+        drift = lr.get("drift") or {}
+        replans = f"{drift['replans']}/{drift['windows']}" if "replans" in drift and "windows" in drift else "–"
         if verdict != "followed":
             verdict = f"**{verdict}**"
         out.append(
             f"| [{name}]({name}/) | {verdict} | {_f(lr.get('hmax_mT'), 'g')} | {_f(lr.get('eps_um'), 'g')} | {st.get('mode', '–')} | "
             f"{_f(lr.get('T_s'))} | {lr.get('cycles', '–')} | {_f(lr.get('energy_mT2_s'))} | {_f(lr.get('max_field_mT'))} | "
             f"{_f(lr.get('max_distance_um'), '.3g')} | {_f(lr.get('end_distance_um'), '.3g')} | {_f(lr.get('wiggle_um'), '.3g')} | "
-            f"{_f(s.get('smallest_eps_held_um'), 'g')} | {_f(lr.get('heading_growth_measured'), '.3g')} | "
+            f"{_f(s.get('smallest_eps_held_um'), 'g')} | {_f(lr.get('heading_growth_measured'), '.3g')} | {replans} | "
             f"{_f(lr.get('planning_wall_s'), '.3g')} | {_f(lr.get('correction_wall_s'), '.3g')} | "
             f"{ex.get('status', '–')} at {_f(ex.get('t_end_s'), '.3g')} s |"
         )

@@ -56,7 +56,7 @@ DATA_DIR: str = "longrange"
 FIGURE_DPI: int = 110
 LONGRANGE_KEYS: frozenset[str] = frozenset(
     {"library", "hmax_mT", "eps_um", "mode", "theta0", "eps_study_um", "margin", "smoothness", "max_growth",
-     "window", "horizon", "terminal_weight", "delta", "open_loop_check", "growth_check", "collocation_cap_s"}
+     "window", "horizon", "terminal_weight", "track_weight", "anchor", "replan_threshold", "delta", "open_loop_check", "growth_check", "collocation_cap_s"}
 )
 EXIT_NOT_FOLLOWED: int = 3
 """Exit status of a move planned but not followed (the verdict's "unverified")."""
@@ -133,7 +133,10 @@ def scenario_from_toml(name: str, data: dict[str, Any], src: str) -> LongRangeSc
     win = WindowSettings()
     try:
         window = WindowSettings(window=lr.get("window", win.window), horizon=lr.get("horizon", win.horizon),
-                                terminal_weight=float(lr.get("terminal_weight", win.terminal_weight)))
+                                terminal_weight=float(lr.get("terminal_weight", win.terminal_weight)),
+                                track_weight=float(lr.get("track_weight", win.track_weight)),
+                                anchor=lr.get("anchor", win.anchor),
+                                replan_threshold=float(lr.get("replan_threshold", win.replan_threshold)))
         kw = {k: lr[k] for k in ("hmax_mT", "eps_um", "mode", "margin", "smoothness", "max_growth", "delta",
                                  "open_loop_check", "growth_check") if k in lr}
         settings = LongRangeSettings(theta0_rad=theta0, window=window, **kw)

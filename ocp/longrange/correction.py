@@ -3,23 +3,36 @@
 The averaged cycle model drifts from the swimmer: the first cycle starts from the rest shape,
 not from a steady start shape; consecutive cycles with different controls start from each
 other's end shapes (transients); the family is an interpolant between measured nodes. Each of
-these errors is small per cycle but a heading error turns the rest of the move, so open loop
-over hundreds of cycles the tracked point leaves the tube.
+these errors is small per cycle but a heading error turns the rest of the move.
 
-The loop, for windows of W cycles:
+Two things hold the swimmer to the plan. The first is the field itself: each cycle's field is
+rotated to the heading the plan in force gives that cycle (anchor "planned"), not to the
+heading the swimmer happens to have; the library's strokes lock onto the field (their
+heading multiplier μ is below one), so a heading error decays cycle by cycle without any
+re-plan. Rotating the field to the measured heading instead (anchor "measured") turns the
+field with every error, which then stays: on a 100 μm line at ε = 6 μm that loop drifted
+0.1–0.4 rad off the plan's heading and ended 16–24 μm short, while the plan's own field,
+applied open loop, ends 1.3 μm from the end within 5.1 μm of the path. The second is the
+re-plan, for windows of W cycles:
 
-1. from the re-simulated state at the window's start (pose and shape), re-plan the next M ≥ W
-   cycles with the cycle-scale NLP (:class:`ocp.longrange.cycles.CycleNLP`, the same problem
-   as the full plan on a receding horizon: the band inside the tube, progress along the
-   curve, smooth transitions from the last applied control, and a terminal cost pulling the
-   pose after M cycles to the full plan's, or, when the horizon reaches the end, the end
-   condition itself);
-2. synthesise the window's field cycle by cycle, each cycle's field rotated to the heading
-   the swimmer has at its start (:mod:`ocp.longrange.synthesis`), and re-simulate each
-   cycle with CVODES (:func:`models.simulate.simulate_nd`) from the state reached;
+1. when the re-simulated tracked point at a window's start is more than ``replan_threshold``
+   · ε_p from the plan in force, re-plan the next M ≥ W cycles from the measured position
+   (with the plan's heading: the field's frame) with the cycle-scale NLP
+   (:class:`ocp.longrange.cycles.CycleNLP`, the same problem as the full plan on a receding
+   horizon: the band inside the tube, progress along the curve, smooth transitions from the
+   last applied control, a tracking cost pulling every pose of the window to the full plan's
+   and a terminal cost on the pose after M cycles, and, when the horizon reaches the end, the
+   end condition itself). The tracking term dominates the energy on purpose: on a window of
+   M cycles, falling behind the nominal looks cheaper than catching up (the energy per
+   distance is nearly independent of the amplitude, so the energy a lag saves in the window
+   is paid after it), and re-plans with energy and a terminal cost alone were seen to fall
+   behind window after window (35 μm short of a 100 μm line);
+2. synthesise the window's field cycle by cycle (:mod:`ocp.longrange.synthesis`) and
+   re-simulate each cycle with CVODES (:func:`models.simulate.simulate_nd`) from the state
+   reached;
 3. record how far the cycle model's prediction of the window's end (from the window's
-   start pose, under the window's controls) is from the re-simulated end: the drift this
-   window's re-plan removes.
+   start pose, under the window's controls) is from the re-simulated end, and how far the
+   swimmer was from the plan in force: the drift the re-plans remove.
 
 The re-simulated windows chain exactly into the whole move: CVODES restarts at every field
 switch in both, so one run over the whole horizon (:mod:`ocp.longrange.verify`) reproduces
@@ -44,6 +57,10 @@ from ocp.longrange.family import OUTPUTS, GaitFamily
 from ocp.longrange.synthesis import cycle_fields
 
 
+ANCHORS: tuple[str, ...] = ("measured", "planned")
+"""What a cycle's field is rotated to (see :class:`WindowSettings`)."""
+
+
 @dataclass(frozen=True)
 class WindowSettings:
     """The receding horizon (cycles) and the weights of the re-plan.
@@ -53,11 +70,21 @@ class WindowSettings:
         horizon: M ≥ W, cycles of each re-plan.
         terminal_weight: w_T of the terminal cost w_T·E_ref·|X_M − X_nom|²/ε_p² (nondimensional;
             a deviation of ε_p after M cycles costs w_T cycles of energy).
+        track_weight: w of the tracking cost w·E_ref·Σ_k |X_k − X_nom,k|²/ε_p² over the
+            window's poses (a deviation of ε_p at one cycle costs w cycles of energy).
+        anchor: what each cycle's field is rotated to: "measured", the heading the swimmer
+            has at the cycle's start (the cycle model's assumption: a heading error then
+            stays, the field turns with it), or "planned", the heading the current plan
+            gives that cycle (a stroke that locks onto the field, μ < 1, then pulls the
+            swimmer's heading back to the plan's by itself).
     """
 
     window: int = 5
     horizon: int = 30
     terminal_weight: float = 30.0
+    track_weight: float = 100.0
+    anchor: str = "planned"
+    replan_threshold: float = 0.25
 
     def __post_init__(self) -> None:
         for name in ("window", "horizon"):
@@ -66,8 +93,12 @@ class WindowSettings:
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
         if self.horizon < self.window:
             raise ValueError(f"horizon ({self.horizon}) must be at least the window ({self.window})")
-        if not (np.isfinite(self.terminal_weight) and self.terminal_weight >= 0):
-            raise ValueError(f"terminal_weight must be a non-negative number, got {self.terminal_weight!r}")
+        if self.anchor not in ANCHORS:
+            raise ValueError(f"anchor must be one of {ANCHORS}, got {self.anchor!r}")
+        for name in ("terminal_weight", "track_weight", "replan_threshold"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a non-negative number, got {v!r}")
 
 
 @dataclass
@@ -114,6 +145,8 @@ class Correction:
             "max_heading_drift_rad": float(np.max(head)) if head.size else None,
             "total_drift_um": float(np.sum(pos)),
             "failed_replans": self.failed_replans,
+            "replans": int(sum(1 for w in self.windows if "replan_status" in w)),
+            "max_deviation_um": float(max((w.get("deviation_ell", 0.0) for w in self.windows), default=0.0)) * length_ell,
         }
 
 
@@ -128,13 +161,17 @@ def correct(
     settings: WindowSettings,
     eps_plan: float,
     eps_end: float,
+    eps_replan: float | None = None,
     a_max: float,
     smoothness: float,
     log_growth_budget: float = float("inf"),
     progress: Callable[[str], None] | None = None,
 ) -> Correction:
     """Run the loop of the module doc over the nominal plan's K cycles, then the field-off
-    tail of the time grid ``t`` (τ), from the full state Z0 (ℓ, rad)."""
+    tail of the time grid ``t`` (τ), from the full state Z0 (ℓ, rad). The nominal was planned
+    in the tube ``eps_plan``; the re-plans keep their bands in ``eps_replan`` (default the
+    same), which may be wider: room to absorb what the cycle model did not see."""
+    eps_rp = eps_plan if eps_replan is None else float(eps_replan)
     cpu0, t0 = time.process_time(), time.perf_counter()
     K, n, M, W = nominal.K, family.n_intervals, mpc.K, settings.window
     U = nominal.U.copy()
@@ -148,14 +185,21 @@ def correct(
     replan_cpu = sim_cpu = 0.0
     failed = 0
     w_T = settings.terminal_weight / max(eps_plan, 1e-12) ** 2
+    w_track = settings.track_weight / max(eps_plan, 1e-12) ** 2
+    X_nom_ext = np.vstack([nominal.X, np.repeat(nominal.X[-1:], M, axis=0)])  # idle past the end
+    X_plan = nominal.X.copy()  # the poses of the plan in force (nominal, then each re-plan's)
     log_mu = lambda UU: float(np.sum(family.evaluate(UU[:, 0], UU[:, 1])[:, OUTPUTS.index("log_growth")])) if len(UU) else 0.0  # noqa: E731
     ok = True
     k0 = 0
     while k0 < K:
         k1 = min(K, k0 + W)
         pose = z[0:3].copy()
+        if settings.anchor == "planned":  # the field's frame, not the body's, is the pose's heading
+            pose[2] = X_plan[k0, 2]
         record: dict[str, Any] = {"k0": k0, "cycles": k1 - k0}
-        if k0 > 0:
+        deviation = float(np.linalg.norm(z[0:2] - X_plan[k0, 0:2]))
+        record["deviation_ell"] = deviation
+        if k0 > 0 and deviation > settings.replan_threshold * max(eps_plan, 1e-12):
             c0 = time.process_time()
             U_ext = np.vstack([U[k0 : k0 + M], np.zeros((max(0, k0 + M - K), 2))])
             X_guess = rollout(family, pose, U_ext)
@@ -165,10 +209,11 @@ def correct(
             left = log_growth_budget - log_mu(U[:k0])
             budget = max(log_mu(U_ext), left * min(1.0, M / (K - k0))) if np.isfinite(left) else float("inf")
             sol = mpc.solve(
-                (X_guess, U_ext, sig_guess), pose, theta_free=False, eps_plan=eps_plan,
+                (X_guess, U_ext, sig_guess), pose, theta_free=False, eps_plan=eps_rp,
                 eps_end=eps_end if at_end else None, a_max=a_max, smoothness=smoothness, log_growth_budget=budget,
                 u_prev=U[k0 - 1], w_prev=(1.0, 1.0), X_nom=None if at_end else nominal.X[k0 + M], w_T=0.0 if at_end else w_T,
                 idle_from=(K - k0) if k0 + M > K else None, sigma_min=float(sigma_track[k0 - 1]),
+                X_ref=X_nom_ext[k0 : k0 + M + 1], w_track=w_track,
             )
             replan_cpu += time.process_time() - c0
             m = min(M, K - k0)
@@ -176,12 +221,13 @@ def correct(
             if sol.usable:
                 U[k0 : k0 + m] = sol.U[:m]
                 sigma_track[k0 : k0 + m] = sol.sigma[:m]
+                X_plan[k0 : k0 + m + 1] = sol.X[: m + 1]
             else:
                 failed += 1
         X_pred = rollout(family, pose, U[k0:k1])
         c0 = time.process_time()
         for k in range(k0, k1):  # each cycle's field rotated to the heading it starts at
-            theta_anchor[k] = z[2]
+            theta_anchor[k] = z[2] if settings.anchor == "measured" else X_plan[k, 2]
             rows = cycle_fields(family, U[k : k + 1], theta_anchor[k : k + 1])
             i0, i1 = k * n, (k + 1) * n
             H_all[i0:i1] = rows

@@ -130,9 +130,10 @@ class CycleSolution:
 
 PARAMETERS: tuple[str, ...] = (
     "s_prev", "a_prev", "w_prev_s", "w_prev_a", "x_nom", "y_nom", "theta_nom", "w_T",
-    "c_energy", "rho", "eps_plan", "c_progress",
+    "c_energy", "rho", "eps_plan", "c_progress", "w_track",
 )
-"""The NLP's parameters, in order (see :class:`CycleNLP`)."""
+"""The NLP's scalar parameters, in order (see :class:`CycleNLP`); the reference poses of the
+tracking term follow them in the parameter vector."""
 
 
 class _BestFeasible(ca.Callback):
@@ -197,7 +198,10 @@ class CycleNLP:
     Parameters (:data:`PARAMETERS`): the control before the first cycle and the weights of
     the step from it (the full plan starts from rest: a_prev = 0, so the amplitude ramps up);
     a nominal terminal pose and its weight; the weights of energy, smoothness ρ and progress;
-    the plan's tube ε_p. Constraint rows: per cycle [dynamics (3), band (1), wiggle (1)], the
+    the plan's tube ε_p; the weight w_track of the tracking term
+    w_track·E_ref·Σ_{k≥1} (|p_k − p_ref,k|² + (θ_k − θ_ref,k)²) (ℓ², rad²), whose reference poses
+    X_ref (K+1 rows) follow the scalars in the parameter vector (the correction's re-plans
+    follow the nominal plan with it; the full plan has w_track = 0). Constraint rows: per cycle [dynamics (3), band (1), wiggle (1)], the
     K−1 progress rows σ̂_{k+1} − σ̂_k ≥ 0, the end row |p_K − c(S)|², and the open-loop growth
     row Σ_k log μ(u_k) (the family's heading multiplier per cycle, see
     :mod:`ocp.longrange.family`) ≤ a budget.
@@ -228,7 +232,8 @@ class CycleNLP:
         # ---- the NLP
         n_w = (K + 1) * NX + K * NU + K
         w = ca.MX.sym("w", n_w)
-        p = ca.MX.sym("p", len(PARAMETERS))
+        p = ca.MX.sym("p", len(PARAMETERS) + (K + 1) * NX)
+        X_ref = ca.reshape(p[len(PARAMETERS) :], NX, K + 1)
         X = ca.reshape(w[0 : (K + 1) * NX], NX, K + 1)
         U = ca.reshape(w[(K + 1) * NX : (K + 1) * NX + K * NU], NU, K)
         Sg = w[(K + 1) * NX + K * NU :].T
@@ -247,6 +252,7 @@ class CycleNLP:
             p[ix["c_energy"]] * (ca.sum2(EG[0, :]) + p[ix["rho"]] * self.E_ref * smooth)
             + p[ix["w_T"]] * self.E_ref * ca.sumsqr(term)
             + p[ix["c_progress"]] * self.E_ref * progress
+            + p[ix["w_track"]] * self.E_ref * ca.sumsqr(X[:, 1:] - X_ref[:, 1:])
         )
         end_gap = X[0:2, K] - path_p(self.S)
         g = ca.vertcat(ca.vec(G_cyc), (Sg[1:] - Sg[:-1]).T, ca.sumsqr(end_gap), ca.sum2(EG[1, :]))
@@ -287,11 +293,14 @@ class CycleNLP:
         w_T: float = 0.0,
         idle_from: int | None = None,
         sigma_min: float = 0.0,
+        X_ref: np.ndarray | None = None,
+        w_track: float = 0.0,
     ) -> CycleSolution:
         """Solve from ``guess`` = (X, U, σ) (σ in τ); X0 the start pose (θ free if asked);
         the step from ``u_prev`` weighted by ``w_prev`` (steer, amplitude; the default starts
         from rest, a = 0); cycles from ``idle_from`` on are idle (a = 0); ``eps_end`` None
-        drops the end row; Σ log μ ≤ ``log_growth_budget``."""
+        drops the end row; Σ log μ ≤ ``log_growth_budget``; ``X_ref`` (K+1, 3) the poses the
+        tracking term of weight ``w_track`` pulls towards."""
         if objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
         K = self.K
@@ -318,11 +327,16 @@ class CycleNLP:
         values = {
             "s_prev": u_prev[0], "a_prev": u_prev[1], "w_prev_s": w_prev[0], "w_prev_a": w_prev[1],
             "x_nom": 0.0, "y_nom": 0.0, "theta_nom": 0.0, "w_T": w_T, "c_energy": c_energy, "rho": smoothness,
-            "eps_plan": eps_plan, "c_progress": c_progress,
+            "eps_plan": eps_plan, "c_progress": c_progress, "w_track": w_track,
         }
         if X_nom is not None:
             values.update({"x_nom": X_nom[0], "y_nom": X_nom[1], "theta_nom": X_nom[2]})
-        p = np.array([values[k] for k in PARAMETERS], dtype=float)
+        if X_ref is None:
+            X_ref = np.zeros((K + 1, NX))
+        X_ref = np.asarray(X_ref, dtype=float)
+        if X_ref.shape != (K + 1, NX):
+            raise ValueError(f"X_ref must have shape {(K + 1, NX)}, got {X_ref.shape}")
+        p = np.concatenate([[values[k] for k in PARAMETERS], X_ref.ravel()]).astype(float)  # pose-major, as w
         X, U, sig = guess
         x0 = np.clip(self.pack(X, U, np.asarray(sig) / self.S), lbx, ubx)
         cpu0, t0 = time.process_time(), time.perf_counter()

@@ -17,7 +17,11 @@ a horizon, and
    the path as a curve at every sample and ends within ε of its end.
 
 The tube the plan uses is ε_p = (1 − margin)·ε: the margin is room for what the cycle model
-does not see between two re-plans (transients, interpolation); the verdict uses ε itself.
+does not see (transients, interpolation). The correction's re-plans get half of it back
+(their bands stay within (1 − margin/2)·ε): a nominal that rides the edge of its tube, as
+least-energy plans do, leaves re-plans in the same tube no room to absorb a drift (seen on
+a 100 μm line: re-plans infeasible window after window, 24 μm short of the end). The
+verdict uses ε itself.
 
 Physical units at the boundary (μm, s, mT, rad); nondimensional inside.
 """
@@ -147,6 +151,8 @@ class LongRangeSettings:
             "eps_um": self.eps_um, "hmax_mT": self.hmax_mT, "mode": self.mode, "theta0_rad": self.theta0_rad,
             "margin": self.margin, "smoothness": self.smoothness, "window_cycles": self.window.window,
             "horizon_cycles": self.window.horizon, "terminal_weight": self.window.terminal_weight,
+            "track_weight": self.window.track_weight, "anchor": self.window.anchor,
+            "replan_threshold": self.window.replan_threshold,
             "delta": self.delta, "open_loop_check": self.open_loop_check, "max_growth": self.max_growth,
             "growth_check": self.growth_check,
         }
@@ -428,7 +434,9 @@ def plan_long_move(
     c0, w0 = time.process_time(), time.perf_counter()
     M = min(settings.window.horizon, plan.K)
     mpc = CycleNLP(family, pf.p, S, M, ipopt=WINDOW_IPOPT)
-    corr = correct(family, m, plan, mpc, Z0, t_nd, settings=settings.window, eps_plan=eps_p, eps_end=eps_end, a_max=a_max,
+    eps_rp = eps * (1.0 - 0.5 * settings.margin)
+    figures["replan_eps_um"] = eps_rp * L
+    corr = correct(family, m, plan, mpc, Z0, t_nd, settings=settings.window, eps_plan=eps_p, eps_end=eps_end, eps_replan=eps_rp, a_max=a_max,
                    smoothness=settings.smoothness, log_growth_budget=log_G, progress=say)
     figures["drift"] = corr.drift_summary(L)
     figures["correction_loop_cpu_s"] = corr.cpu_s
