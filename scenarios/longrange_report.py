@@ -15,6 +15,16 @@ def is_longrange_summary(summary: dict[str, Any]) -> bool:
     return "longrange" in summary.get("methods", {})
 
 
+def smallest_eps_held(summary: dict[str, Any]) -> float | None:
+    """The smallest tube (μm) a run was followed in: the ε study's followed rows and the main
+    run's own ε when it was followed (None when neither)."""
+    lr = summary.get("methods", {}).get("longrange", {})
+    held = [float(r["eps_um"]) for r in summary.get("eps_study", []) if r.get("status") == "followed"]
+    if lr.get("status") == "followed" and lr.get("eps_um") is not None:
+        held.append(float(lr["eps_um"]))
+    return min(held) if held else None
+
+
 def longrange_section(summaries: list[tuple[str, dict[str, Any]]]) -> str:
     """Markdown: the long moves' table (empty string when there are none)."""
     rows = [(name, s) for name, s in summaries if is_longrange_summary(s)]
@@ -49,11 +59,11 @@ def longrange_section(summaries: list[tuple[str, dict[str, Any]]]) -> str:
             f"| [{name}]({name}/) | {verdict} | {_f(lr.get('hmax_mT'), 'g')} | {_f(lr.get('eps_um'), 'g')} | {st.get('mode', '–')} | "
             f"{_f(lr.get('T_s'))} | {lr.get('cycles', '–')} | {_f(lr.get('energy_mT2_s'))} | {_f(lr.get('max_field_mT'))} | "
             f"{_f(lr.get('max_distance_um'), '.3g')} | {_f(lr.get('end_distance_um'), '.3g')} | {_f(lr.get('wiggle_um'), '.3g')} | "
-            f"{_f(s.get('smallest_eps_held_um'), 'g')} | {_f(lr.get('heading_growth_measured'), '.3g')} | {replans} | "
+            f"{_f(smallest_eps_held(s), 'g')} | {_f(lr.get('heading_growth_measured'), '.3g')} | {replans} | "
             f"{_f(lr.get('planning_wall_s'), '.3g')} | {_f(lr.get('correction_wall_s'), '.3g')} | "
             f"{ex.get('status', '–')} at {_f(ex.get('t_end_s'), '.3g')} s |"
         )
     return "\n".join(out) + "\n"
 
 
-__all__ = ["is_longrange_summary", "longrange_section"]
+__all__ = ["is_longrange_summary", "longrange_section", "smallest_eps_held"]

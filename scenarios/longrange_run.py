@@ -46,6 +46,7 @@ from ocp.interrupts import stop_signals_deferred
 from ocp.longrange import plots as lr_plots
 from ocp.longrange.correction import WindowSettings
 from ocp.longrange.family import GaitFamily, fit_family
+from scenarios.longrange_report import smallest_eps_held
 from ocp.longrange.planner import LongRangeInfeasible, LongRangeResult, LongRangeSettings, plan_long_move
 from ocp.plots import timeseries
 from ocp.solution import Solution
@@ -339,8 +340,7 @@ def solve_longrange(lsc: LongRangeScenario, out_root: FsPath, *, gif: bool = Tru
                 summary["files"]["figures"] = _figures(stage.dir, lsc, res, ex, gif)
         if study and lsc.eps_study_um:
             summary["eps_study"] = eps_study(lsc, family, model, log=say)
-            held = [r["eps_um"] for r in summary["eps_study"] if r["status"] == "followed"]
-            summary["smallest_eps_held_um"] = min(held) if held else None
+            summary["smallest_eps_held_um"] = smallest_eps_held(summary)
     except KeyboardInterrupt:
         run.interrupted = True
         summary["status"] = "interrupted"

@@ -49,9 +49,12 @@ ITERATION_BAND: float = 0.1
 """The plan's Ipopt iterations may differ by this fraction (at least 3), as in
 tests/test_regression.py: MUMPS's pivoting on another CPU can move a line search."""
 FINAL_ENERGY_RTOL: float = 1e-4
-"""The final field is the plan re-planned in ~40 windows, each from a CVODES state (rtol 1e-10)
-and solved to Ipopt's tol 1e-8: differences of the plan at OBJECTIVE_RTOL can pass through
-every window; 1e-4 leaves that room and still catches any change of the loop."""
+"""The final field is the plan's, re-planned in the windows where the re-simulated swimmer is
+off the plan (none on the short move as committed: the final energy equals the plan's);
+a re-plan starts from a CVODES state (rtol 1e-10) and is solved to Ipopt's tol 1e-8, and
+whether a window is re-planned depends on a threshold test, so differences of the plan at
+OBJECTIVE_RTOL can pass through; 1e-4 leaves that room and still catches any change of the
+loop."""
 DISTANCE_TOL_UM: float = 1e-3
 """The re-simulated largest distance to the path (um): the same chain of windows, 1e-4 of
 the ~3 um measured."""
