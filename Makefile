@@ -33,7 +33,7 @@ results: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m scenarios gaits table --hmax 50 200 --speed-curve --out results --quiet
 	MPLBACKEND=Agg $(PY) -m scenarios gaits steering --hmax 50 200 --out results --quiet
 	# a long move planned but not followed (exit 3) is a finding its figures show
-	for s in long_line long_turn slalom waypoints long_line_200mT; do \
+	for s in long_line long_turn slalom waypoints long_line_200mT long_line_200mT_min_time; do \
 	  MPLBACKEND=Agg $(PY) -m scenarios solve $$s --eps-study --out results --quiet || test $$? -eq 3 || exit 1; done
 	MPLBACKEND=Agg $(PY) -m scenarios compare long_line --out results --quiet || test $$? -eq 3
 	# the execution study: 100 draws per scenario and method (MPC: 4-12 s CPU a draw, ~25 min on 2 cores)

@@ -59,8 +59,9 @@ the steer or amplitude costs as much as one full-amplitude cycle. With ρ = 1 th
 alternated between cycles and Ipopt needed hundreds of iterations on a 10 l line; with 100 it
 converges in tens."""
 MIN_TIME_OVERSHOOT: float = 1.3
-"""The progress problem of the minimum-time mode gets this many times the cycles of the
-straight-line bound (turns are slower than straight cycles)."""
+"""The progress problem of the minimum-time mode gets this many times the cycles the path
+needs at the fastest straight cycle whose band fits the tube (a curved path may need more;
+the progress solve is retried once with twice the cycles)."""
 MIN_TIME_SLACK: float = 0.05
 """The minimum-time plan gets this fraction more cycles than the fewest that reach the end:
 a plan at the edge of feasibility leaves the correction's re-plans no room (they were seen to
@@ -326,7 +327,12 @@ def plan_long_move(
     else:
         if d_any <= 0:
             _infeasible(settings, hmax, float("inf"), v_max, family, L, figures, grid)
-        K = int(math.ceil(MIN_TIME_OVERSHOOT * length / d_any)) + 2
+        # the fastest straight cycle whose band fits sets the pace (turning cycles of the
+        # family swim further per cycle but cannot be repeated along a path that does not
+        # turn as they do: on a 100 um line at 200 mT, cycles of 2.1 um gave 64 cycles
+        # where ~340 are needed)
+        d_str = float(np.max(straight[sfits, 1])) if np.any(sfits) else d_any
+        K = int(math.ceil(MIN_TIME_OVERSHOOT * length / max(d_str, 1e-300))) + 2
     # ---- 2. the cycle-scale plan
     theta_free = settings.theta0_rad is None
     start = curve.points[0] / L
@@ -369,7 +375,10 @@ def plan_long_move(
         for attempt in range(MIN_TIME_RETRIES + 1):
             nlp = CycleNLP(family, pf.p, S, K)
             build_s += nlp.build_wall_s
-            g = (prog.X[: K + 1], prog.U[:K], prog.sigma[:K]) if K <= prog.K else guess
+            if K <= prog.K:  # the progress schedule cut where it reached the end
+                g = (prog.X[: K + 1], prog.U[:K], prog.sigma[:K])
+            else:  # it reached the end only in its last cycles: a fresh guess of K cycles
+                g = initial_guess(family, t_curve, p_curve, tangent, kappa, K, a_guess, X0, theta_free, length)
             plan = nlp.solve(g, X0, objective="energy", **common)
             if plan.usable:
                 break
