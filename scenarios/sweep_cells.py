@@ -12,8 +12,10 @@ cells have the same schema) and the column a figure minimises. The built-in kind
 ``explicit`` (the paper's explicit tracking), ``ocp`` (the energy-optimal steering, warm
 started as the scenario says), both with their Solution's verdict (:mod:`ocp.verdict`:
 ``verified``, the reason, the re-simulated error), and ``kalman`` (the Π₂ Kalman singular
-values of the linearisation at rest, from :mod:`models.linearize`). A new kind (a gait, a long-range plan) is one
-function and one entry of :data:`KINDS`; a kind that needs settings of its own reads them
+values of the linearisation at rest, from :mod:`models.linearize`), and ``gait`` (the fastest
+verified gait of the cell's swimmer under ``gait.hmax_mT``, from :mod:`ocp.gait` through
+:mod:`scenarios.gaits`; its metric, the speed, is maximised). A new kind (a long-range plan)
+is one function and one entry of :data:`KINDS`; a kind that needs settings of its own reads them
 from a top-level table of the cell's data named by ``CellKind.table``, which is kept out of
 the scenario.
 """
@@ -32,6 +34,7 @@ from types import MappingProxyType
 from typing import Any
 
 from models.linearize import linearise
+from models.validation import positive_number
 from models.swimmer import SwimmerModel, build_model
 from ocp.problem import Problem
 from ocp.solution import Solution
@@ -127,6 +130,8 @@ class CellKind:
         ok: boolean columns that must all be true for the metric to count as a result.
         table: a top-level table of the cell's data holding the kind's own settings,
             kept out of the scenario ("" for none).
+        maximise: the best cell has the largest metric (a speed), not the least (an energy).
+        panels: columns drawn under the metric in a line figure, with whether on a log scale.
     """
 
     name: str
@@ -136,6 +141,8 @@ class CellKind:
     metric: str = ""
     ok: tuple[str, ...] = ()
     table: str = ""
+    maximise: bool = False
+    panels: tuple[tuple[str, bool], ...] = (("max_field_mT", True), ("min_D", False))
 
 
 # ---- the built-in kinds -------------------------------------------------------------------
@@ -183,6 +190,124 @@ def kalman_cell(ctx: CellContext) -> dict[str, Any]:
     return {"rank": int(lin.pi2_rank), "sigma1": float(s[0]), "sigma2": float(s[1])}
 
 
+# ---- the gait kind ------------------------------------------------------------------------
+GAIT_TABLE: str = "gait"
+"""The top-level table of a gait cell's settings (``gait.hmax_mT`` and the keys below)."""
+GAIT_SETTINGS: frozenset[str] = frozenset({"hmax_mT", "spec", "N", "multistart", "sinusoid_betas_rad", "sinusoid_periods_s"})
+"""Keys of the gait table: the bound (mT, required), the gait specification whose first
+(reference) entry is solved (default GAIT_DEFAULT_SPEC), the field intervals per cycle (its
+grid's N by default), whether the reference is solved from several starts (default true, as
+``python -m scenarios gaits``), and the sinusoid search grid of the baseline (β in rad,
+periods in s; ocp.sinusoid's default grid when absent)."""
+GAIT_DEFAULT_SPEC: str = "table"
+"""The gait specification a gait cell takes its reference problem from (the fastest stroke,
+direction and period free)."""
+GAIT_COLUMNS: tuple[str, ...] = (
+    "status", "success", "verified", "verdict", "hmax_mT", "speed_um_per_s", "direction_rad", "period_s",
+    "energy_per_distance_mT2_s_per_um", "max_field_mT", "min_D", "iterations", "N", "transient_cycles",
+    "sinusoid_speed_um_per_s", "speed_ratio", "wall_time_s", "cpu_time_s",
+)
+
+
+def _gait_list(key: str, value: Any) -> list[float]:
+    if not isinstance(value, (list, tuple)) or not value:
+        raise ValueError(f"{key} must be a non-empty list of numbers, got {value!r}")
+    return [positive_number(key, v) for v in value]
+
+
+def gait_spec(ctx: CellContext) -> Any:
+    """The :class:`scenarios.gaits.GaitSpec` of a gait cell: the specification named by
+    ``gait.spec`` reduced to its first (reference) entry, on the cell's swimmer (the
+    scenario's ``[swimmer]``, with the sweep's overrides) under ``gait.hmax_mT``; a ValueError
+    naming the key of any bad setting."""
+    from scenarios.gaits import load_spec
+
+    s = ctx.settings(GAIT_TABLE)
+    unknown = sorted(set(s) - GAIT_SETTINGS)
+    if unknown:
+        raise ValueError(f"unknown key(s) {', '.join(f'{GAIT_TABLE}.{k}' for k in unknown)} "
+                         f"(allowed: {', '.join(f'{GAIT_TABLE}.{k}' for k in sorted(GAIT_SETTINGS))})")
+    name = s.get("spec", GAIT_DEFAULT_SPEC)
+    if not isinstance(name, str):
+        raise ValueError(f"{GAIT_TABLE}.spec must be the name of a gait specification, got {name!r}")
+    try:
+        spec = load_spec(name)
+    except ValueError as err:
+        raise ValueError(f"{GAIT_TABLE}.spec = {name!r}: {err}") from None
+    grid = spec.grid
+    if "N" in s:
+        n = s["N"]
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f"{GAIT_TABLE}.N must be a positive integer, got {n!r}")
+        grid = replace(grid, N=n)
+    multistart = s.get("multistart", True)
+    if not isinstance(multistart, bool):
+        raise ValueError(f"{GAIT_TABLE}.multistart must be true or false, got {multistart!r}")
+    sinusoid = dict(spec.sinusoid)
+    if "sinusoid_betas_rad" in s:
+        sinusoid["betas_rad"] = _gait_list(f"{GAIT_TABLE}.sinusoid_betas_rad", s["sinusoid_betas_rad"])
+    if "sinusoid_periods_s" in s:
+        sinusoid["periods_s"] = _gait_list(f"{GAIT_TABLE}.sinusoid_periods_s", s["sinusoid_periods_s"])
+    if "hmax_mT" not in s:
+        raise ValueError(f"{GAIT_TABLE}.hmax_mT (the bound on |H|, mT) is required by the gait kind")
+    hmax = positive_number(f"{GAIT_TABLE}.hmax_mT", s["hmax_mT"])
+    out = replace(spec, params=ctx.scenario.params, hmax_mT=hmax, grid=grid, entries=spec.entries[:1], sinusoid=sinusoid)
+    out.problem(out.entries[0], None, None)  # the reference problem validates (GaitSpecError otherwise)
+    return out
+
+
+def check_gait(ctx: CellContext) -> None:
+    """A gait cell's check: its scenario validates and so do its gait settings."""
+    check_scenario(ctx)
+    gait_spec(ctx)
+
+
+def gait_cell(ctx: CellContext) -> dict[str, Any]:
+    """The fastest verified gait of the cell's swimmer under ``gait.hmax_mT``: the best
+    sinusoid under the bound as the baseline (:func:`scenarios.gaits.baseline`), then the
+    specification's reference gait problem solved from it (and, with ``gait.multistart``,
+    from square waves around it; the best verified kept) and verified by re-simulation
+    (:func:`scenarios.gaits.solve_entries`, :class:`ocp.gait.GaitSolver`), as ``python -m
+    scenarios gaits`` builds a library's reference gait. Speed μm/s, period s, energy per
+    distance mT²·s/μm; ``verified`` and ``verdict`` from :func:`ocp.gait.verify_gait`;
+    ``min_D`` the least D (D₀) over the re-simulations; ``iterations`` Ipopt's of the
+    returned solve; ``wall_time_s``/``cpu_time_s`` of the baseline and the solve."""
+    from ocp.gait import GaitSolver
+    from scenarios.gaits import baseline, solve_entries
+
+    spec = gait_spec(ctx)
+    multistart = bool(ctx.settings(GAIT_TABLE).get("multistart", True))
+    t0, c0 = time.perf_counter(), time.thread_time()
+    base, _ = baseline(spec)
+    solver = GaitSolver(ctx.model, spec.hmax_mT, spec.grid)
+    g = solve_entries(spec, base, solver=solver, log=lambda _s: None, multistart=multistart)[0]
+    if g.status == INTERRUPTED_STATUS:  # Ctrl-C in a serial run: not a result
+        raise KeyboardInterrupt
+    ver = g.verification or {}
+    min_d = [float(ver[k]["min_D"]) for k in ("from_start", "from_rest") if isinstance(ver.get(k), Mapping) and "min_D" in ver[k]]
+    rest = ver.get("from_rest") if isinstance(ver.get("from_rest"), Mapping) else {}
+    return {
+        "status": g.status,
+        "success": bool(g.stats.get("success", False)),
+        "verified": bool(g.verified),
+        "verdict": str(ver.get("reason") or g.stats.get("hint", "")),
+        "hmax_mT": spec.hmax_mT,
+        "speed_um_per_s": g.speed_um_per_s,
+        "direction_rad": g.direction_rad,
+        "period_s": g.period_s,
+        "energy_per_distance_mT2_s_per_um": g.energy_per_distance_mT2_s_per_um,
+        "max_field_mT": g.max_field_mT,
+        "min_D": min(min_d) if min_d else None,
+        "iterations": int(g.stats.get("iterations", -1)),
+        "N": int(g.n_intervals),
+        "transient_cycles": rest.get("transient_cycles") if rest else None,
+        "sinusoid_speed_um_per_s": base.speed_um_per_s,
+        "speed_ratio": g.speed_um_per_s / base.speed_um_per_s,
+        "wall_time_s": time.perf_counter() - t0,
+        "cpu_time_s": time.thread_time() - c0,
+    }
+
+
 KINDS: Mapping[str, CellKind] = MappingProxyType(
     {
         k.name: k
@@ -190,6 +315,9 @@ KINDS: Mapping[str, CellKind] = MappingProxyType(
             CellKind("explicit", explicit_cell, EXPLICIT_COLUMNS, metric="energy_mT2_s", ok=("verified",)),
             CellKind("ocp", ocp_cell, OCP_COLUMNS, metric="energy_mT2_s", ok=("verified",)),
             CellKind("kalman", kalman_cell, KALMAN_COLUMNS),
+            CellKind("gait", gait_cell, GAIT_COLUMNS, check=check_gait, metric="speed_um_per_s", ok=("verified",),
+                     table=GAIT_TABLE, maximise=True,
+                     panels=(("period_s", True), ("energy_per_distance_mT2_s_per_um", True))),
         )
     }
 )

@@ -5,8 +5,11 @@ energy ∫|H|² dt in mT²·s); a cell counts as a result when its ``cell_status
 the kind's ``ok`` columns are all true (``explicit`` and ``ocp``: the Solution's verdict,
 ``verified``: it converged and its fields, re-simulated, do what it claims). Axes whose values are not all numbers (the scenario, a list-valued axis) make
 categories, one line or one panel each; one numeric axis gives lines (metric, peak field,
-min D and, when computed, the Kalman σ₂ against it), two give heatmaps. Angles (keys
-ending in ``_rad``) are drawn in degrees.
+min D, or the kind's own panels, and, when computed, the Kalman σ₂ against it), two give
+heatmaps, or lines (one per value of one axis, against the other) when the sweep file's
+``[figure]`` says so. The best cell is the least metric, or the largest for kinds that
+maximise it (``CellKind.maximise``: the gait speed). Angles (keys ending in ``_rad``) are
+drawn in degrees.
 """
 
 from __future__ import annotations
@@ -61,10 +64,28 @@ def ok_mask(kind: CellKind, df: pd.DataFrame) -> pd.Series:
     return ok
 
 
+def _label(key: str, v: Any) -> str:
+    if isinstance(v, str):
+        return v
+    if key.endswith("_rad") and _is_number(v):
+        return f"{key.removesuffix('_rad')} {math.degrees(float(v)):.4g}°"
+    return f"{key} {v:.4g}" if _is_number(v) else f"{key} {v}"
+
+
 def _category(df: pd.DataFrame, cats: list[str]) -> pd.Series:
     if not cats:
         return pd.Series(["all"] * len(df), index=df.index)
-    return df[cats].astype(str).agg(" ".join, axis=1)
+    return df[cats].apply(lambda r: " ".join(_label(k, r[k]) for k in cats), axis=1)
+
+
+def _best(kind: CellKind, values: pd.Series) -> Any:
+    """Index of the best value: the largest for a kind that maximises its metric, else the least."""
+    v = values.astype(float)
+    return v.idxmax() if kind.maximise else v.idxmin()
+
+
+def _best_word(kind: CellKind) -> str:
+    return "largest" if kind.maximise else "least"
 
 
 def _scale(key: str) -> tuple[float, str]:
@@ -95,8 +116,9 @@ def best_cells(spec: SweepSpec, df: pd.DataFrame) -> dict[str, Any]:
         good = df[sel & ok & df[col].notna()]
         entry: dict[str, Any] = {"cells": int(sel.sum()), "results": int(len(good)), "not_results": int((sel & ~ok).sum())}
         if len(good):
-            best = good.loc[good[col].astype(float).idxmin()]
-            entry.update({"metric": col, "value": float(best[col]), "key": str(best["key"]), **_axis_values(best, nums)})
+            best = good.loc[_best(kind, good[col])]
+            entry.update({"metric": col, "best": _best_word(kind), "value": float(best[col]), "key": str(best["key"]),
+                          **_axis_values(best, nums)})
         out[label] = entry
     return out
 
@@ -120,7 +142,7 @@ def kalman_agreement(spec: SweepSpec, df: pd.DataFrame) -> dict[str, Any]:
         rho = good[col].astype(float).corr(good["kalman.sigma2"].astype(float), method="spearman")
         out[label] = {
             "spearman_metric_vs_sigma2": float(rho),
-            f"{axis} of least metric": float(good.loc[good[col].astype(float).idxmin(), axis]),
+            f"{axis} of {_best_word(kind)} metric": float(good.loc[_best(kind, good[col]), axis]),
             f"{axis} of largest sigma2": float(good.loc[good["kalman.sigma2"].astype(float).idxmax(), axis]),
         }
     return out
@@ -133,7 +155,12 @@ def write_figure(spec: SweepSpec, df: pd.DataFrame, path: FsPath) -> bool:
     cats, nums = split_axes(spec)
     if kind is None or not 1 <= len(nums) <= 2:
         return False
-    fig = line_figure(spec, df, kind, cats, nums[0]) if len(nums) == 1 else heatmap_figure(spec, df, kind, cats, nums)
+    if len(nums) == 2 and spec.figure.x in nums and spec.figure.lines in nums:
+        fig = line_figure(spec, df, kind, [*cats, spec.figure.lines], spec.figure.x, log_x=spec.figure.log_x)
+    elif len(nums) == 1:
+        fig = line_figure(spec, df, kind, cats, nums[0])
+    else:
+        fig = heatmap_figure(spec, df, kind, cats, nums)
     try:
         atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=FIGURE_DPI))
     finally:
@@ -141,9 +168,10 @@ def write_figure(spec: SweepSpec, df: pd.DataFrame, path: FsPath) -> bool:
     return True
 
 
-def line_figure(spec: SweepSpec, df: pd.DataFrame, kind: CellKind, cats: list[str], axis: str) -> Any:
-    """Metric, peak field, min D (and Kalman σ₂) against the one numeric axis."""
-    panels = [(kind.metric, True), ("max_field_mT", True), ("min_D", False)]
+def line_figure(spec: SweepSpec, df: pd.DataFrame, kind: CellKind, cats: list[str], axis: str, log_x: bool = False) -> Any:
+    """Metric and the kind's panels (peak field, min D by default; and Kalman σ₂) against
+    the numeric axis ``axis``, one line per category (``cats``: axis keys)."""
+    panels = [(kind.metric, True), *kind.panels]
     panels = [(f"{kind.name}.{c}", log) for c, log in panels if f"{kind.name}.{c}" in df]
     if "kalman.sigma2" in df:
         panels.append(("kalman.sigma2", False))
@@ -170,7 +198,7 @@ def line_figure(spec: SweepSpec, df: pd.DataFrame, kind: CellKind, cats: list[st
                 ax.plot(x[bad], y[bad], "x", color=colour, ms=7, mew=1.5)
         good = sub[sub_ok & sub[metric].notna()]
         if len(good):
-            b = good.loc[good[metric].astype(float).idxmin()]
+            b = good.loc[_best(kind, good[metric])]
             axes[0].plot(float(b[axis]) * scale, float(b[metric]), "*", color=colour, ms=14, mec="k", zorder=5)
     if panels[-1][0] == "kalman.sigma2":
         sig = df[[axis, "kalman.sigma2"]].astype(float).dropna().groupby(axis)["kalman.sigma2"].mean()
@@ -179,12 +207,14 @@ def line_figure(spec: SweepSpec, df: pd.DataFrame, kind: CellKind, cats: list[st
         vals = df[col].astype(float)
         if log and (vals > 0).any():
             ax.set_yscale("log")
+        if log_x:
+            ax.set_xscale("log")
         ax.set_ylabel(_ylabel(col), fontsize=8)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7, ncol=2)
-    axes[0].set_title(
-        f"sweep {spec.name}: star = least {kind.name} energy per {' '.join(cats) or 'sweep'}; "
-        "x = not verified (solver failed or re-simulation disagrees)",
+    axes[0].set_title(  # two lines: one is wider than the figure
+        f"sweep {spec.name}: star = {_best_word(kind)} {kind.name} {_ylabel(metric).partition(': ')[2].split(' (')[0]} "
+        f"per {', '.join(cats) or 'sweep'}\nx = not verified (solver failed or re-simulation disagrees)",
         fontsize=9,
     )
     axes[-1].set_xlabel(xlabel)
@@ -212,13 +242,13 @@ def heatmap_figure(spec: SweepSpec, df: pd.DataFrame, kind: CellKind, cats: list
         ax.set_xticks(range(len(xs)), [f"{v * sx:.3g}" for v in xs], fontsize=7, rotation=45)
         ax.set_yticks(range(len(ys)), [f"{v * sy:.3g}" for v in ys], fontsize=7)
         if np.any(np.isfinite(Z)):
-            j, i = np.unravel_index(np.nanargmin(Z), Z.shape)
+            j, i = np.unravel_index(np.nanargmax(Z) if kind.maximise else np.nanargmin(Z), Z.shape)
             ax.plot(i, j, "*", color="w", ms=14, mec="k")
         ax.set_xlabel(lx)
         ax.set_ylabel(ly)
         ax.set_title(f"{label}: log10 {metric}", fontsize=9)
         fig.colorbar(im, ax=ax, fraction=0.046)
-    fig.suptitle(f"sweep {spec.name}: star = least; blank = not a result", fontsize=9)
+    fig.suptitle(f"sweep {spec.name}: star = {_best_word(kind)}; blank = not a result", fontsize=9)
     fig.tight_layout()
     return fig
 
@@ -229,6 +259,9 @@ def _ylabel(col: str) -> str:
         "max_field_mT": "max |H| (mT)",
         "min_D": "min D (D₀)",
         "sigma2": "Kalman σ₂ of Π₂K",
+        "speed_um_per_s": "speed (μm/s)",
+        "period_s": "period (s)",
+        "energy_per_distance_mT2_s_per_um": "energy per distance (mT² s/μm)",
     }
     kind, _, name = col.partition(".")
     return f"{kind}: {units.get(name, name)}"

@@ -15,6 +15,11 @@ A sweep file is TOML::
     "ocp.eps_um" = [0.25, 0.5, 1.0]
     "ocp.hmax_mT" = { start = 5, stop = 500, num = 5, spacing = "log" }
 
+    [figure]                           # optional: with two numeric axes, lines instead of
+    x = "ocp.hmax_mT"                  # heatmaps: the metric against axis x, one line per
+    lines = "ocp.eps_um"               # value of axis "lines"; log_x = true for a log x axis
+    log_x = true
+
 Keys are dotted paths into the scenario's file (``T_s``, ``theta0_rad``, ``swimmer.FIELD``,
 ``path.FIELD``, ``explicit.FIELD``, ``ocp.FIELD``; see :mod:`scenarios.registry`), plus
 ``swimmer.alpha0_rad``, the last rest angle (the paper's α0). Quoted (``"ocp.N" = …``) or as
@@ -52,7 +57,9 @@ PACKAGE: str = "microswimmer-ocp"
 """The distribution whose version enters every cell's key."""
 KEY_HEX_DIGITS: int = 16
 """Length of a cell key (hex digits of SHA-256)."""
-SPEC_KEYS: frozenset[str] = frozenset({"description", "base", "compute", "set", "axes"})
+SPEC_KEYS: frozenset[str] = frozenset({"description", "base", "compute", "set", "axes", "figure"})
+FIGURE_KEYS: frozenset[str] = frozenset({"x", "lines", "log_x"})
+"""Keys of the optional [figure] table (see the module docstring)."""
 RANGE_KEYS: frozenset[str] = frozenset({"start", "stop", "step", "num", "spacing", "unit", "exclude"})
 SPACINGS: tuple[str, ...] = ("linear", "log")
 RANGE_REL_TOL: float = 1e-9
@@ -117,6 +124,16 @@ class Cell:
 
 
 @dataclass(frozen=True)
+class FigureSpec:
+    """How the figure draws two numeric axes: the metric against ``x``, one line per value of
+    ``lines`` (both axis keys; empty: heatmaps), x on a log scale when ``log_x``."""
+
+    x: str = ""
+    lines: str = ""
+    log_x: bool = False
+
+
+@dataclass(frozen=True)
 class SweepSpec:
     """A parsed sweep file, its cells expanded (not yet validated: see :func:`validate`).
 
@@ -133,6 +150,7 @@ class SweepSpec:
     fixed: tuple[tuple[str, Any], ...]
     axes: tuple[Axis, ...]
     cells: tuple[Cell, ...]
+    figure: FigureSpec = FigureSpec()
 
     @property
     def axis_keys(self) -> tuple[str, ...]:
@@ -424,6 +442,7 @@ def spec_from_dict(name: str, raw: dict[str, Any], src: str, text: str = "", fol
         if key in dict(fixed):
             raise SweepSpecError(f"{src}: {key!r} is both in [set] and in [axes]")
         axes.append(Axis(key, _axis_values(src, key, value)))
+    figure = _figure_spec(src, raw.get("figure", {}), axes)
     description = raw.get("description", "")
     if not isinstance(description, str):
         raise SweepSpecError(f"{src}: description must be a string, got {description!r}")
@@ -453,7 +472,33 @@ def spec_from_dict(name: str, raw: dict[str, Any], src: str, text: str = "", fol
         fixed=tuple(fixed),
         axes=tuple(axes),
         cells=tuple(cells),
+        figure=figure,
     )
+
+
+def _figure_spec(src: str, table: Any, axes: list[Axis]) -> FigureSpec:
+    """The [figure] table, checked against the axes (SweepSpecError naming the key)."""
+    if not isinstance(table, dict):
+        raise SweepSpecError(f"{src}: [figure] must be a table, got {table!r}")
+    unknown = set(table) - FIGURE_KEYS
+    if unknown:
+        raise SweepSpecError(f"{src}: [figure] unknown key(s) {sorted(unknown)}; allowed: {sorted(FIGURE_KEYS)}")
+    if not table:
+        return FigureSpec()
+    keys = [a.key for a in axes]
+    for k in ("x", "lines"):
+        if k not in table:
+            raise SweepSpecError(f"{src}: [figure] needs both 'x' and 'lines' (axis keys), {k!r} is missing")
+        if table[k] not in keys:
+            raise SweepSpecError(f"{src}: [figure] {k} = {table[k]!r} is not an axis (axes: {', '.join(keys)})")
+    if table["x"] == table["lines"]:
+        raise SweepSpecError(f"{src}: [figure] x and lines must be different axes, both are {table['x']!r}")
+    log_x = table.get("log_x", False)
+    if not isinstance(log_x, bool):
+        raise SweepSpecError(f"{src}: [figure] log_x must be true or false, got {log_x!r}")
+    if log_x and any(not isinstance(v, (int, float)) or v <= 0 for a in axes if a.key == table["x"] for v in a.values):
+        raise SweepSpecError(f"{src}: [figure] log_x needs positive values of axis {table['x']!r}")
+    return FigureSpec(table["x"], table["lines"], log_x)
 
 
 # ---- validation -----------------------------------------------------------------------------
@@ -472,6 +517,10 @@ def _culprit(spec: SweepSpec, cell: Cell) -> str:
     """Which single override (if any) makes ``cell`` invalid on its own, as ``key = value``."""
     base_data = json.loads(spec.base_data[spec.bases.index(cell.base)])
     kind_tables = frozenset(k.table for k in spec.kinds if k.table)
+    try:
+        _check(spec, CellContext(cell.base, copy.deepcopy(base_data), cell.base, kind_tables))
+    except ValueError:
+        return ""  # bad without any override (e.g. a kind's required setting is missing)
     for key, value in (*spec.fixed, *cell.assignments):
         data = copy.deepcopy(base_data)
         apply_override(data, key, value)

@@ -312,3 +312,100 @@ def test_interrupt_then_resume_runs_only_the_missing_cells(tmp_path):
         assert after.loc[r["key"], "finished_at"] == r["finished_at"]
         assert after.loc[r["key"], "worker_pid"] == r["worker_pid"]
     assert set(after.drop(index=before["key"])["worker"]) == {"serial"}
+
+
+# ---- the gait kind ---------------------------------------------------------------------------
+GAIT_HMAX_MT = 50.0
+GAIT_N = 24
+GAIT_BETA_RAD = 1.35
+GAIT_PERIOD_S = 8.963855421686748e-05
+"""A tiny gait cell: the bound, grid and fixed sinusoid of the gait regression record
+(tests/regression/gaits_table.json), a one-point sinusoid search (its 3 x 3 refinement
+included) and a single start: about 10 s of CPU."""
+GAIT_TINY = f"""
+base = "line"
+compute = ["gait"]
+[set]
+"gait.hmax_mT" = {GAIT_HMAX_MT}
+"gait.N" = {GAIT_N}
+"gait.multistart" = false
+"gait.sinusoid_betas_rad" = [{GAIT_BETA_RAD}]
+"gait.sinusoid_periods_s" = [{GAIT_PERIOD_S}]
+"""
+GAIT_RESIM_RTOL = 100 * 1e-10
+"""The cell's speed (from the first cycle of the 20-cycle verification re-simulation) against
+the direct solve's (a one-cycle re-simulation of the same field): both CVODES at
+models.simulate.DEFAULT_RTOL = 1e-10 per step; a cycle's few hundred steps bound the
+difference at 100 times that."""
+GAIT_REGRESSION_RTOL = 1e-4
+"""The cell (start: the best sinusoid of its search) against the regression record (start:
+the fixed sinusoid), the same problem from two starts: the free direction is settled to
+FREE_DIRECTION_TOL_RAD = 0.01 rad at a stationary maximum of the speed, so the speed differs
+by O(0.01²) relative."""
+FIELD_BOUND_RTOL = 1e-6
+"""|H| ≤ Hmax holds to Ipopt's constraint tolerance (1e-8 on |H/Hmax|², scaled): far below."""
+
+
+def test_gait_cell_equals_the_gait_module_called_directly(tmp_path):
+    """A gait cell's row against ocp.gait's GaitSolver on the same problem from the same
+    start (a second path: the sinusoid search and the solve called directly), against the
+    committed regression record of the same problem from another start, and the row's
+    fields against their definitions and the field bound."""
+    import json
+
+    from models.swimmer import build_model
+    from ocp.collocation import Grid
+    from ocp.gait import CycleGuess, GaitProblem, GaitSolver
+    from ocp.sinusoid import best_sinusoid
+    from scenarios.sweep_cells import GAIT_COLUMNS, CellTask, run_cell
+    from scenarios.sweep_spec import context_of
+
+    spec = load_spec(str(_write(tmp_path, "gait", GAIT_TINY)))
+    (cell,) = spec.cells
+    ctx = context_of(spec, cell)
+    row = run_cell(CellTask(cell.key, ctx, spec.kinds))
+    assert row["cell_status"] == CELL_OK, row["error"]
+    r = {c: row[f"gait.{c}"] for c in GAIT_COLUMNS}
+    assert r["status"] == "Solve_Succeeded" and r["success"] is True
+    assert r["verified"] is True and r["verdict"] == ""
+    assert r["N"] == GAIT_N and r["hmax_mT"] == GAIT_HMAX_MT
+    assert isinstance(r["iterations"], int) and r["iterations"] > 0
+    assert 0 < r["cpu_time_s"] <= row["cpu_time_s"] and r["wall_time_s"] > 0
+    # the direct path: the Table swimmer (line has no [swimmer] table), the same search and problem
+    params = ctx.scenario.params
+    model = build_model(params)
+    tau = params.scales.time_s
+    base = best_sinusoid(model, GAIT_HMAX_MT, [GAIT_BETA_RAD], [GAIT_PERIOD_S / tau]).best
+    solver = GaitSolver(model, GAIT_HMAX_MT, Grid(N=GAIT_N))  # the table spec's grid: [grid] N only
+    g = solver.solve(GaitProblem(params, GAIT_HMAX_MT, mode="speed", name="fastest"),
+                     CycleGuess.from_sinusoid(base, GAIT_N, params), verify=False)
+    assert g.status == r["status"] and g.stats["iterations"] == r["iterations"]
+    np.testing.assert_allclose(r["speed_um_per_s"], g.speed_um_per_s, rtol=GAIT_RESIM_RTOL)
+    np.testing.assert_allclose(r["period_s"], g.period_s, rtol=GAIT_RESIM_RTOL)
+    np.testing.assert_allclose(r["energy_per_distance_mT2_s_per_um"], g.energy_per_distance_mT2_s_per_um, rtol=GAIT_RESIM_RTOL)
+    np.testing.assert_allclose(r["sinusoid_speed_um_per_s"], base.speed_um_per_s, rtol=1e-12)
+    # the committed record of the same problem (fixed sinusoid start, scenarios.regression)
+    record = json.loads((Path(__file__).parent / "regression" / "gaits_table.json").read_text())
+    assert record["N"] == GAIT_N and record["hmax_mT"] == GAIT_HMAX_MT
+    np.testing.assert_allclose(r["speed_um_per_s"], record["gaits"]["fastest"]["speed_um_per_s"], rtol=GAIT_REGRESSION_RTOL)
+    # definitions: the ratio to the baseline; energy per cycle / period = speed x energy per
+    # distance is the mean |H|², at most Hmax²; the peak field within the bound
+    np.testing.assert_allclose(r["speed_ratio"], r["speed_um_per_s"] / r["sinusoid_speed_um_per_s"], rtol=1e-15)
+    assert r["speed_um_per_s"] * r["energy_per_distance_mT2_s_per_um"] <= GAIT_HMAX_MT**2 * (1 + FIELD_BOUND_RTOL)
+    assert r["max_field_mT"] <= GAIT_HMAX_MT * (1 + FIELD_BOUND_RTOL)
+    assert r["min_D"] >= GaitProblem(params, GAIT_HMAX_MT).delta
+
+
+BAD_GAIT_SPECS = [
+    ('base = "line"\ncompute = ["gait"]\n[axes]\n"gait.hmax_mT" = [50.0, -5.0]\n', ["gait.hmax_mT", "-5.0"]),
+    ('base = "line"\ncompute = ["gait"]\n[set]\n"gait.hmax_mT" = 50.0\n"gait.hmx" = 1\n', ["gait.hmx"]),
+    ('base = "line"\ncompute = ["gait"]\n[axes]\n"gait.N" = [24, 0]\n', ["gait.N", "0"]),
+    ('base = "line"\ncompute = ["gait"]\n[set]\n"gait.N" = 24\n', ["gait.hmax_mT", "required"]),
+    ('base = "line"\ncompute = ["gait"]\n[set]\n"gait.hmax_mT" = 50.0\n"gait.spec" = "tabel"\n', ["gait.spec", "tabel"]),
+    ('base = "line"\ncompute = ["gait"]\n[set]\n"gait.hmax_mT" = 50.0\n[figure]\nx = "gait.N"\nlines = "a"\n', ["[figure]", "'gait.N' is not an axis"]),
+]
+
+
+@pytest.mark.parametrize("text,named", BAD_GAIT_SPECS, ids=[n[0] for _, n in BAD_GAIT_SPECS])
+def test_bad_gait_spec_exits_2_naming_key(tmp_path, monkeypatch, capsys, text, named):
+    test_bad_spec_exits_2_naming_key_and_value_before_any_cluster(tmp_path, monkeypatch, capsys, text, named)
