@@ -11,7 +11,8 @@ import signal
 import threading
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from types import MappingProxyType
 from typing import Any
 
 import dask
@@ -35,12 +36,14 @@ worker may have died holding it: the cell then runs again)."""
 WORKER_SATURATION: float = 1.0
 """Cells sent to a worker per thread (Dask's default 1.1 queues a second cell on a 1-thread
 worker; the round trip it saves is milliseconds against cells of seconds)."""
-LOW_OVERHEAD_CONFIG: dict[str, object] = {
-    "distributed.worker.profile.enabled": False,
-    "distributed.admin.tick.interval": "1s",
-    "distributed.worker.memory.monitor-interval": "1s",
-    "distributed.admin.system-monitor.interval": "5s",
-}
+LOW_OVERHEAD_CONFIG: Mapping[str, object] = MappingProxyType(
+    {
+        "distributed.worker.profile.enabled": False,
+        "distributed.admin.tick.interval": "1s",
+        "distributed.worker.memory.monitor-interval": "1s",
+        "distributed.admin.system-monitor.interval": "5s",
+    }
+)
 """Dask settings of the local cluster that cut its own CPU use, which competes with the cells
 for the cores. Dask's statistical profiler samples every thread's stack every 10 ms (about
 0.5 s of worker CPU per 3 s cell); the event-loop health tick (20 ms), the memory monitor

@@ -43,9 +43,11 @@ import itertools
 import json
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from importlib import metadata, resources
 from pathlib import Path as FsPath
+from types import MappingProxyType
 from typing import Any
 
 from models.params import SwimmerParams
@@ -72,14 +74,16 @@ SCENARIO_AXIS: str = "scenario"
 BUILTIN_SWEEPS: str = "data/sweeps"
 """Folder of the built-in sweep files inside the scenarios package."""
 _SCALAR_TOP: frozenset[str] = frozenset({"T_s", "theta0_rad", "description"})
-_TABLE_FIELDS: dict[str, frozenset[str]] = {
-    "swimmer": frozenset(
-        {"length_um", "eta_N_s_per_m2", "xi_N_s_per_m2", "magnetization_A_um2", "stiffness_N_um", "rest_angles_rad",
-         "alpha0_rad"}
-    ),
-    "explicit": frozenset(f.name for f in fields(ExplicitOptions)),
-    "ocp": registry.PROBLEM_KEYS | registry.GRID_KEYS | registry.RUN_KEYS,
-}
+_TABLE_FIELDS: Mapping[str, frozenset[str]] = MappingProxyType(
+    {
+        "swimmer": frozenset(
+            {"length_um", "eta_N_s_per_m2", "xi_N_s_per_m2", "magnetization_A_um2", "stiffness_N_um", "rest_angles_rad",
+             "alpha0_rad"}
+        ),
+        "explicit": frozenset(f.name for f in fields(ExplicitOptions)),
+        "ocp": registry.PROBLEM_KEYS | registry.GRID_KEYS | registry.RUN_KEYS,
+    }
+)
 
 
 class SweepSpecError(ValueError):
