@@ -399,7 +399,7 @@ def test_gait_cell_equals_the_gait_module_called_directly(tmp_path):
 BAD_GAIT_SPECS = [
     ('base = "line"\ncompute = ["gait"]\n[axes]\n"gait.hmax_mT" = [50.0, -5.0]\n', ["gait.hmax_mT", "-5.0"]),
     ('base = "line"\ncompute = ["gait"]\n[set]\n"gait.hmax_mT" = 50.0\n"gait.hmx" = 1\n', ["gait.hmx"]),
-    ('base = "line"\ncompute = ["gait"]\n[axes]\n"gait.N" = [24, 0]\n', ["gait.N", "0"]),
+    ('base = "line"\ncompute = ["gait"]\n[set]\n"gait.hmax_mT" = 50.0\n[axes]\n"gait.N" = [24, 0]\n', ["gait.N", "0"]),
     ('base = "line"\ncompute = ["gait"]\n[set]\n"gait.N" = 24\n', ["gait.hmax_mT", "required"]),
     ('base = "line"\ncompute = ["gait"]\n[set]\n"gait.hmax_mT" = 50.0\n"gait.spec" = "tabel"\n', ["gait.spec", "tabel"]),
     ('base = "line"\ncompute = ["gait"]\n[set]\n"gait.hmax_mT" = 50.0\n[figure]\nx = "gait.N"\nlines = "a"\n', ["[figure]", "'gait.N' is not an axis"]),
