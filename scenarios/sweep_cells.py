@@ -46,6 +46,11 @@ CELL_MAX_WALL_TIME_S: float = 1e6
 """Ipopt's wall-time limit in a cell (s): in effect none. A wall-time limit would make a
 cell's row depend on how loaded its machine was; cells end by Ipopt's iteration limit
 (``ocp.max_iter``, a deterministic bound) instead."""
+CELL_CODE_VERSION: int = 1
+"""Version of what the cells compute, part of every cell's key (scenarios.sweep_spec.cell_key):
+bump it when a kind's computation changes (not its speed or its messages), so that a resumed
+sweep recomputes its cells instead of mixing rows of the old and the new code. Version 1 is
+left out of the key, which keeps the keys of the rows computed before the version existed."""
 CELL_OK: str = "ok"
 """``cell_status`` of a cell whose kinds all ran (whatever their solvers reported)."""
 CELL_FAILED: str = "failed"

@@ -31,7 +31,8 @@ and exclude in degrees.
 
 Every cell is validated before anything runs; an error (a :class:`SweepSpecError`, a
 ValueError) names the file, the key and the value. Each cell is keyed by a hash of its
-resolved data, the kinds it computes and the package's version.
+resolved data, the kinds it computes, the package's version and the cell code's version
+(:data:`scenarios.sweep_cells.CELL_CODE_VERSION`).
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ from typing import Any
 from models.params import SwimmerParams
 from ocp.explicit import ExplicitOptions
 from scenarios import registry
-from scenarios.sweep_cells import KINDS, CellContext, CellKind
+from scenarios.sweep_cells import CELL_CODE_VERSION, KINDS, CellContext, CellKind
 
 PACKAGE: str = "microswimmer-ocp"
 """The distribution whose version enters every cell's key."""
@@ -175,9 +176,13 @@ def canonical_json(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False, ensure_ascii=True)
 
 
-def cell_key(base: str, data: dict[str, Any], kinds: tuple[str, ...], version: str) -> str:
-    """Hash of what defines a cell's row: base name, resolved data, kinds, package version."""
-    blob = canonical_json({"base": base, "data": data, "kinds": list(kinds), "version": version})
+def cell_key(base: str, data: dict[str, Any], kinds: tuple[str, ...], version: str, code_version: int = CELL_CODE_VERSION) -> str:
+    """Hash of what defines a cell's row: base name, resolved data, kinds, package version and
+    the cell code's version (left out when it is 1: see CELL_CODE_VERSION)."""
+    what: dict[str, Any] = {"base": base, "data": data, "kinds": list(kinds), "version": version}
+    if code_version != 1:
+        what["cell_code"] = code_version
+    blob = canonical_json(what)
     return hashlib.sha256(blob.encode("utf-8")).hexdigest()[:KEY_HEX_DIGITS]
 
 

@@ -26,7 +26,7 @@ import pytest
 
 from scenarios.__main__ import main
 from scenarios.sweep import TABLE_CSV, TABLE_PARQUET, plan, run_sweep, spread_order, sweep_dir
-from scenarios.sweep_cells import CELL_FAILED, CELL_OK, KINDS, CellKind
+from scenarios.sweep_cells import CELL_CODE_VERSION, CELL_FAILED, CELL_OK, KINDS, CellKind
 from scenarios.sweep_spec import cell_key, load_spec
 
 OBJECTIVE_RTOL = 1e-9
@@ -112,6 +112,16 @@ def test_study_spec_expands_to_the_closed_form_grid():
     kinds = tuple(k.name for k in spec.kinds)
     assert cell.key == cell_key(cell.base, cell.data, kinds, spec_version())
     assert cell.key != cell_key(cell.base, cell.data, kinds, spec_version() + ".post1")
+    # cell code version 1 hashes as the keys did before it existed (the committed rows stay
+    # valid): the SHA-256 of the canonical JSON without it, computed here; any other changes it
+    import hashlib
+    import json
+
+    legacy = json.dumps({"base": cell.base, "data": cell.data, "kinds": list(kinds), "version": spec_version()},
+                        sort_keys=True, separators=(",", ":"), allow_nan=False, ensure_ascii=True)
+    assert CELL_CODE_VERSION == 1
+    assert cell.key == hashlib.sha256(legacy.encode("utf-8")).hexdigest()[: len(cell.key)]
+    assert cell.key != cell_key(cell.base, cell.data, kinds, spec_version(), code_version=2)
 
 
 def spec_version() -> str:
