@@ -34,8 +34,9 @@ from types import MappingProxyType
 from typing import Any
 
 from models.linearize import linearise
-from models.validation import positive_number
 from models.swimmer import SwimmerModel, build_model
+from models.validation import positive_number
+from ocp.interrupts import stop_signals_deferred
 from ocp.problem import Problem
 from ocp.solution import Solution
 from ocp.solver import INTERRUPTED_STATUS, solve
@@ -208,8 +209,8 @@ GAIT_DEFAULT_SPEC: str = "table"
 """The gait specification a gait cell takes its reference problem from (the fastest stroke,
 direction and period free)."""
 GAIT_COLUMNS: tuple[str, ...] = (
-    "status", "success", "verified", "verdict", "hmax_mT", "speed_um_per_s", "direction_rad", "period_s",
-    "energy_per_distance_mT2_s_per_um", "max_field_mT", "min_D", "iterations", "N", "transient_cycles",
+    "status", "success", "verified", "verdict", "bound_mT", "speed_um_per_s", "direction_rad", "period_s",
+    "energy_per_distance_mT2_s_per_um", "max_field_mT", "min_D", "iterations", "intervals", "transient_cycles",
     "sinusoid_speed_um_per_s", "speed_ratio", "wall_time_s", "cpu_time_s",
 )
 
@@ -274,7 +275,9 @@ def gait_cell(ctx: CellContext) -> dict[str, Any]:
     from square waves around it; the best verified kept) and verified by re-simulation
     (:func:`scenarios.gaits.solve_entries`, :class:`ocp.gait.GaitSolver`), as ``python -m
     scenarios gaits`` builds a library's reference gait. Speed μm/s, period s, energy per
-    distance mT²·s/μm; ``verified`` and ``verdict`` from :func:`ocp.gait.verify_gait`;
+    distance mT²·s/μm; ``bound_mT`` the bound; ``intervals`` the field intervals per cycle of
+    the result (twice ``gait.N`` when a refinement was needed); ``verified`` and ``verdict``
+    from :func:`ocp.gait.verify_gait`;
     ``min_D`` the least D (D₀) over the re-simulations; ``iterations`` Ipopt's of the
     returned solve; ``wall_time_s``/``cpu_time_s`` of the baseline and the solve."""
     from ocp.gait import GaitSolver
@@ -283,10 +286,15 @@ def gait_cell(ctx: CellContext) -> dict[str, Any]:
     spec = gait_spec(ctx)
     multistart = bool(ctx.settings(GAIT_TABLE).get("multistart", True))
     t0, c0 = time.perf_counter(), time.thread_time()
-    base, _ = baseline(spec)
-    solver = GaitSolver(ctx.model, spec.hmax_mT, spec.grid)
-    g = solve_entries(spec, base, solver=solver, log=lambda _s: None, multistart=multistart)[0]
-    if g.status == INTERRUPTED_STATUS:  # Ctrl-C in a serial run: not a result
+    # A stop request (serial runs: this is the main thread) waits for the end of the cell: a
+    # KeyboardInterrupt raised inside a CVODES right-hand side is reported by CasADi as an
+    # integrator failure, which the gait code records as a failed re-simulation, so the row
+    # would look like a result. On a Dask worker (another thread) nothing is deferred.
+    with stop_signals_deferred() as stop:
+        base, _ = baseline(spec)
+        solver = GaitSolver(ctx.model, spec.hmax_mT, spec.grid)
+        g = solve_entries(spec, base, solver=solver, log=lambda _s: None, multistart=multistart)[0]
+    if stop or g.status == INTERRUPTED_STATUS:  # Ctrl-C in a serial run: not a result
         raise KeyboardInterrupt
     ver = g.verification or {}
     min_d = [float(ver[k]["min_D"]) for k in ("from_start", "from_rest") if isinstance(ver.get(k), Mapping) and "min_D" in ver[k]]
@@ -296,7 +304,7 @@ def gait_cell(ctx: CellContext) -> dict[str, Any]:
         "success": bool(g.stats.get("success", False)),
         "verified": bool(g.verified),
         "verdict": str(ver.get("reason") or g.stats.get("hint", "")),
-        "hmax_mT": spec.hmax_mT,
+        "bound_mT": spec.hmax_mT,
         "speed_um_per_s": g.speed_um_per_s,
         "direction_rad": g.direction_rad,
         "period_s": g.period_s,
@@ -304,7 +312,7 @@ def gait_cell(ctx: CellContext) -> dict[str, Any]:
         "max_field_mT": g.max_field_mT,
         "min_D": min(min_d) if min_d else None,
         "iterations": int(g.stats.get("iterations", -1)),
-        "N": int(g.n_intervals),
+        "intervals": int(g.n_intervals),
         "transient_cycles": rest.get("transient_cycles") if rest else None,
         "sinusoid_speed_um_per_s": base.speed_um_per_s,
         "speed_ratio": g.speed_um_per_s / base.speed_um_per_s,

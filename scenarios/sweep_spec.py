@@ -451,6 +451,10 @@ def spec_from_dict(name: str, raw: dict[str, Any], src: str, text: str = "", fol
         if key in dict(fixed):
             raise SweepSpecError(f"{src}: {key!r} is both in [set] and in [axes]")
         axes.append(Axis(key, _axis_values(src, key, value)))
+    columns = {f"{k.name}.{c}" for k in kinds for c in k.columns}
+    clash = [key for key, _ in (*fixed, *((a.key, None) for a in axes)) if key in columns]
+    if clash:  # a kind's settings table shares its name with the kind's column prefix
+        raise SweepSpecError(f"{src}: {clash[0]!r} is also a column of the table; it cannot be a setting")
     figure = _figure_spec(src, raw.get("figure", {}), axes)
     description = raw.get("description", "")
     if not isinstance(description, str):

@@ -367,19 +367,20 @@ def test_gait_cell_equals_the_gait_module_called_directly(tmp_path):
     from ocp.collocation import Grid
     from ocp.gait import CycleGuess, GaitProblem, GaitSolver
     from ocp.sinusoid import best_sinusoid
-    from scenarios.sweep_cells import GAIT_COLUMNS, CellTask, run_cell
+    from scenarios.sweep_cells import GAIT_COLUMNS
     from scenarios.sweep_spec import context_of
 
     spec = load_spec(str(_write(tmp_path, "gait", GAIT_TINY)))
     (cell,) = spec.cells
     ctx = context_of(spec, cell)
-    row = run_cell(CellTask(cell.key, ctx, spec.kinds))
+    out = run_sweep(spec, tmp_path / "out", serial=True, progress=False, log=lambda s: None)
+    (row,) = _assert_whole(out.folder).to_dict("records")  # the row as the table holds it
     assert row["cell_status"] == CELL_OK, row["error"]
     r = {c: row[f"gait.{c}"] for c in GAIT_COLUMNS}
-    assert r["status"] == "Solve_Succeeded" and r["success"] is True
-    assert r["verified"] is True and r["verdict"] == ""
-    assert r["N"] == GAIT_N and r["hmax_mT"] == GAIT_HMAX_MT
-    assert isinstance(r["iterations"], int) and r["iterations"] > 0
+    assert r["status"] == "Solve_Succeeded" and bool(r["success"])
+    assert bool(r["verified"]) and not r["verdict"]  # an empty verdict: nothing disagreed
+    assert r["intervals"] == GAIT_N and r["bound_mT"] == GAIT_HMAX_MT
+    assert r["iterations"] > 0 and r["iterations"] == int(r["iterations"])
     assert 0 < r["cpu_time_s"] <= row["cpu_time_s"] and r["wall_time_s"] > 0
     # the direct path: the Table swimmer (line has no [swimmer] table), the same search and problem
     params = ctx.scenario.params
@@ -411,6 +412,7 @@ BAD_GAIT_SPECS = [
     ('base = "line"\ncompute = ["gait"]\n[set]\n"gait.hmax_mT" = 50.0\n"gait.hmx" = 1\n', ["gait.hmx"]),
     ('base = "line"\ncompute = ["gait"]\n[set]\n"gait.hmax_mT" = 50.0\n[axes]\n"gait.N" = [24, 0]\n', ["gait.N", "0"]),
     ('base = "line"\ncompute = ["gait"]\n[set]\n"gait.N" = 24\n', ["gait.hmax_mT", "required"]),
+    ('base = "line"\ncompute = ["gait"]\n[set]\n"gait.hmax_mT" = 50.0\n"gait.speed_um_per_s" = 1.0\n', ["gait.speed_um_per_s", "column"]),
     ('base = "line"\ncompute = ["gait"]\n[set]\n"gait.hmax_mT" = 50.0\n"gait.spec" = "tabel"\n', ["gait.spec", "tabel"]),
     ('base = "line"\ncompute = ["gait"]\n[set]\n"gait.hmax_mT" = 50.0\n[figure]\nx = "gait.N"\nlines = "a"\n', ["[figure]", "'gait.N' is not an axis"]),
 ]
