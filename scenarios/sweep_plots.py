@@ -101,12 +101,14 @@ def _axis_values(row: pd.Series, keys: list[str]) -> dict[str, Any]:
 
 
 def best_cells(spec: SweepSpec, df: pd.DataFrame) -> dict[str, Any]:
-    """Per category: the cell of least metric among the results, and how many cells are
-    not results."""
+    """Per category (and per line of the figure, when the sweep file's [figure] draws lines):
+    the best cell among the results, and how many cells are not results."""
     kind = metric_kind(spec)
     if kind is None or df.empty:
         return {}
     cats, nums = split_axes(spec)
+    if spec.figure.lines in nums:
+        cats, nums = [*cats, spec.figure.lines], [n for n in nums if n != spec.figure.lines]
     col = f"{kind.name}.{kind.metric}"
     ok = ok_mask(kind, df)
     cat = _category(df, cats)
