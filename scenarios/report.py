@@ -9,6 +9,7 @@ from typing import Any
 
 from ocp.files import atomic_write_text
 from scenarios.longrange_report import is_longrange_summary, longrange_section
+from scenarios.sweep_report import readme_section as sweeps_readme_section
 
 
 def _f(v: Any, fmt: str = ".4g") -> str:
@@ -84,6 +85,7 @@ def write_results_readme(out_root: FsPath) -> FsPath:
         "tracking breaks down (alignment D → 0, folding |α| → π, or a field bound).\n\n"
         + results_table(root)
         + longrange_section(scenario_summaries(root))
+        + sweeps_readme_section(root)
         + "\nAlso here: `controllability/` (`python -m scenarios controllability`: Kalman test, "
         "minimum-energy steering of the linearisation, its check on the nonlinear model), "
         "`line/compare/` and `circle/compare/` (`python -m scenarios compare NAME`: exact tracking "
@@ -91,7 +93,7 @@ def write_results_readme(out_root: FsPath) -> FsPath:
         "(`python -m scenarios gaits`: gait libraries, the sinusoid baseline, speed against Hmax), "
         "`execution/` (`python -m scenarios execute`: plans executed open loop, with TVLQR and with "
         "MPC on perturbed, noisy swimmers; its own README), `sweeps/` (`python -m scenarios sweep`: "
-        "the α0 study; its own README), and `benchmark*.json`, written by `make bench`.\n"
+        "the α0 and gait-speed studies; its own README), and `benchmark*.json`, written by `make bench`.\n"
     )
     path = root / "README.md"
     try:
