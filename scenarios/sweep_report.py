@@ -25,9 +25,11 @@ def _rows(meta: dict[str, Any]) -> list[str]:
     for label, b in (meta.get("best") or {}).items():
         at = ", ".join(_axis_text(k, v) for k, v in b.items() if k not in BEST_KEYS) or "–"
         best = f"{b['value']:.4g} ({b.get('best', 'least')} {b['metric']})" if "value" in b else "no result"
-        rho = kalman.get(label, {}).get("spearman_metric_vs_sigma2")
+        k = kalman.get(label, {})
+        rho = k.get("spearman_metric_vs_sigma2")
+        peak = ", ".join(_axis_text(a.removesuffix(" of largest sigma2"), v) for a, v in k.items() if a.endswith(" of largest sigma2"))
         out.append(f"| {meta['name']} | {label} | {best} | {at} | {b['results']} / {b['cells']} | "
-                   f"{'–' if rho is None else f'{rho:+.2f}'} |")
+                   f"{'–' if rho is None else f'{rho:+.2f}'} | {peak or '–'} |")
     return out
 
 
@@ -46,12 +48,13 @@ def readme_section(out_root: str | FsPath) -> str:
         "\n## Sweeps\n",
         "`python -m scenarios sweep NAME` (the findings in `sweeps/README.md`). Per sweep and category, the best "
         "cell among the results (a cell is a result when its solution or gait is verified by re-simulation), "
-        "how many cells are results, and Spearman's rank correlation of the metric with the Kalman σ₂ where "
-        "the sweep computes it.\n",
+        "how many cells are results, and, where the sweep computes the Kalman σ₂, Spearman's rank correlation "
+        "of the metric with σ₂ over the results and where σ₂ is largest (σ₂ predicts the best cell only if "
+        "that is where the best cell is).\n",
         " ".join(f"{m['name']}: {m.get('cells_with_row', '?')} of {m.get('n_cells', '?')} cells ({m.get('status', '?')})."
                  for m in metas) + "\n",
-        "| sweep | category | best | at | results / cells | Spearman (metric, σ₂) |",
-        "|---|---|---|---|---|---|",
+        "| sweep | category | best | at | results / cells | Spearman (metric, σ₂) | σ₂ largest at |",
+        "|---|---|---|---|---|---|---|",
     ]
     for m in metas:
         lines += _rows(m)
