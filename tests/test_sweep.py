@@ -4,7 +4,9 @@ tolerance, interruption and resumption, bad specs.
 Truths: the serial run (this process, no Dask: a second execution path of the same cell
 function) for the cluster's rows; closed forms for the expanded ranges; for resumption, the
 rows written by the interrupted run, which must come back unchanged (not recomputed); for
-fault tolerance, the set of cells of the spec (each exactly once) and files that parse.
+fault tolerance, the set of cells of the spec (each exactly once) and files that parse; for
+the gait cell kind, ocp.gait's solver called directly on the same problem, the committed gait
+regression record of the same problem from another start, and the field bound.
 """
 
 from __future__ import annotations
