@@ -39,6 +39,7 @@ results: $(STAMP)
 	# the execution study: 100 draws per scenario and method (MPC: 4-12 s CPU a draw, ~25 min on 2 cores)
 	MPLBACKEND=Agg $(PY) -m scenarios execute --out results --quiet
 	MPLBACKEND=Agg nice -n 10 $(PY) -m scenarios sweep alpha0 --out results
+	MPLBACKEND=Agg nice -n 10 $(PY) -m scenarios sweep gait_hmax --out results
 	$(PY) -m scenarios readme --out results
 
 regression-update: $(STAMP)

@@ -30,6 +30,11 @@ stiffnesses (the nondimensional model's parameters ξ/η, M_i/M₁, κ_j/κ₁).
 in the magnetisations and M⁻¹ holds products of up to four drag terms, so ratios within
 1e±50 keep every product within 1e±200, inside a double's range (1e±308); beyond it the
 model's values overflow to inf or NaN."""
+DRAG_RATIO_RANGE: float = 1e8
+"""Largest ratio ξ/η (or η/ξ) allowed. For ξ ≫ η the products of drag terms in D cancel
+down to O(η/ξ), and D's rounding error grows like (ξ/η)·eps: measured on the Table swimmer,
+D is good to 1.5e-6 at ξ/η = 1e9, to 1e-3 at 8e11, and has no correct digit at 8e16 (its
+sign wrong; −inf at 8e21). Within 1e±8 D keeps about seven digits (RFT's ratio is ~0.5)."""
 
 
 class AlignedRestWarning(UserWarning):
@@ -136,13 +141,16 @@ class SwimmerParams:
             )
 
     def _check_ratios(self) -> None:
-        """ValueError when a nondimensional ratio leaves 1e±50 (see RATIO_RANGE)."""
+        """ValueError when a nondimensional ratio leaves 1e±50 (RATIO_RANGE), or ξ/η leaves
+        1e±8 (DRAG_RATIO_RANGE)."""
         ratios = {"xi_N_s_per_m2 / eta_N_s_per_m2": self.drag_ratio}
         ratios.update({f"magnetization_A_um2[{i}] / [0]": r for i, r in enumerate(self.magnetization_nd) if i and r})
         ratios.update({f"stiffness_N_um[{j}] / [0]": r for j, r in enumerate(self.stiffness_nd) if j})
         for name, r in ratios.items():
-            if not (1.0 / RATIO_RANGE <= abs(r) <= RATIO_RANGE):
-                raise ValueError(f"the ratio {name} = {r!r} leaves [1e-50, 1e50]: the model's values would overflow")
+            bound = DRAG_RATIO_RANGE if name.startswith("xi_") else RATIO_RANGE
+            if not (1.0 / bound <= abs(r) <= bound):
+                why = "D would lose its digits to cancellation" if bound == DRAG_RATIO_RANGE else "the model's values would overflow"
+                raise ValueError(f"the ratio {name} = {r!r} leaves [{1.0 / bound:g}, {bound:g}]: {why}")
 
     @classmethod
     def paper(cls, alpha0: float = DEFAULT_ALPHA0_RAD) -> "SwimmerParams":

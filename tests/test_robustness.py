@@ -470,6 +470,18 @@ def test_fuzz_swimmer_params_over_every_scale(kw: dict[str, Any]) -> None:
     assert math.isfinite(float(build_model(p).D(p.rest_angles_rad)))
 
 
+def test_extreme_drag_ratio_is_rejected_not_miscomputed() -> None:
+    # found by the fuzzing above: xi = 3.4e24 N s/m^2 beside eta = 0.0124 passed the 1e+-50
+    # ratio check and gave a D at rest of -5e-38 (true value ~1.6e-26, by D ~ 4.5 eta/xi):
+    # D cancels down to O(eta/xi) and loses its digits far before any overflow
+    with pytest.raises(ValueError, match="xi_N_s_per_m2 / eta_N_s_per_m2"):
+        SwimmerParams(length_um=10.0, eta_N_s_per_m2=0.0124, xi_N_s_per_m2=3.3864544890436963e24)
+    # within the range D still follows its large-ratio law D ~ 4.5 eta/xi (Table swimmer, rest
+    # angles (1, 2)) to 1e-5
+    p = SwimmerParams(length_um=10.0, eta_N_s_per_m2=0.0124, xi_N_s_per_m2=0.0124 * 1e8, rest_angles_rad=(1.0, 2.0))
+    assert math.isclose(float(build_model(p).D(p.rest_angles_rad)), 4.5e-8, rel_tol=1e-5)
+
+
 @pytest.mark.parametrize("corner", list(itertools.product((1e-3, 1e3), repeat=4)))
 def test_scale_fuzzing_moderate_branch_is_valid(corner: tuple[float, ...]) -> None:
     # The fuzzing above is worth something only if many draws are valid swimmers. The scales
