@@ -24,9 +24,10 @@ import json
 import os
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path as FsPath
+from types import MappingProxyType
 from typing import Any
 
 from models.params import SwimmerParams
@@ -42,7 +43,7 @@ TARGET_LIBRARY_S: float = 60.0
 """Target: a library of 15 gaits (s)."""
 BENCH_SPEC: str = "table"
 """The specification whose problems are measured."""
-SINUSOID: dict[float, tuple[float, float]] = {50.0: (1.35, 7.0), 200.0: (1.3, 3.0)}
+SINUSOID: Mapping[float, tuple[float, float]] = MappingProxyType({50.0: (1.35, 7.0), 200.0: (1.3, 3.0)})
 """Fixed initial sinusoid (β rad, P τ) per bound: the best of each bound's search (the
 baselines of results/gaits/table_50mT and table_200mT), so that no search is timed."""
 DEFAULT_OUT: str = "results/benchmark.json"

@@ -39,10 +39,11 @@ import math
 import os
 import shutil
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from importlib import resources
 from pathlib import Path as FsPath
+from types import MappingProxyType
 from typing import Any
 
 import matplotlib.pyplot as plt
@@ -107,7 +108,7 @@ DRAW_COLUMNS: tuple[str, ...] = (
     "replans", "replans_accepted", "replan_cpu_mean_s", "replan_cpu_max_s", "replan_solve_wall_mean_s",
     "wall_s", "cpu_s",
 )
-METHOD_COLOURS: dict[str, str] = {"open_loop": "tab:red", "open_loop_body": "tab:orange", "tvlqr": "tab:green", "mpc": "tab:purple"}
+METHOD_COLOURS: Mapping[str, str] = MappingProxyType({"open_loop": "tab:red", "open_loop_body": "tab:orange", "tvlqr": "tab:green", "mpc": "tab:purple"})
 
 
 @dataclass(frozen=True)

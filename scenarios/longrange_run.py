@@ -29,6 +29,7 @@ import math
 import multiprocessing as mp
 import os
 import resource
+import signal
 import sys
 import time
 import tomllib
@@ -416,8 +417,13 @@ def full_horizon_collocation(lsc: LongRangeScenario, N: int, log: Any = print) -
         proc.terminate()
         proc.join(10)
     if out is None:
-        out = {"N": N, "status": "stopped" if proc.exitcode in (None, -15) else f"crashed (exit code {proc.exitcode})",
-               "success": False, "wall_s": time.perf_counter() - t0}
+        if proc.exitcode in (None, -signal.SIGTERM):
+            status = "stopped"
+        elif proc.exitcode == -signal.SIGABRT:  # how a C++ allocation failure (std::bad_alloc) under RLIMIT_AS ends
+            status = f"aborted (SIGABRT, as an allocation failure under its {COLLOCATION_MEMORY_BYTES / 1024**3:g} GB address-space limit ends)"
+        else:
+            status = f"crashed (exit code {proc.exitcode})"
+        out = {"N": N, "status": status, "success": False, "wall_s": time.perf_counter() - t0}
     log(f"[{lsc.name}] full-horizon collocation at N = {N}: {out.get('status')} after {out.get('wall_s', float('nan')):.0f} s")
     return out
 
