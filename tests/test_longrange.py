@@ -185,8 +185,10 @@ def test_field_anchored_to_the_plan_pulls_the_heading_back(family, model):
     start state with the start heading off by δ, its field anchored to the unperturbed
     headings, is pulled back onto them: the heading error after k cycles is δ·μ^k, μ the
     family's one-cycle multiplier (measured once, on one cycle, by finite differences;
-    checked here over 20 cycles of a CVODES run, to 10 % of the decay). The same field
-    rotated to the measured heading instead would turn with the error: it would stay δ."""
+    checked here over 20 cycles of a CVODES run, to 10 % of the decay; 4.3 % measured). The
+    same stroke with every field rotated to the measured heading (anchor "measured": by
+    rotation invariance, the reference's headings + δ) turns with the error, which stays δ
+    (to CVODES's tolerance)."""
     a = 0.7
     s = family.straight_steer(a)
     assert s is not None
@@ -205,6 +207,10 @@ def test_field_anchored_to_the_plan_pulls_the_heading_back(family, model):
     expected = mu ** np.arange(LOCK_CYCLES + 1)
     assert err[-1] < 0.5, err[-1]
     assert np.all(np.abs(err[5:] - expected[5:]) <= 0.1 * (1.0 - expected[5:])), np.column_stack([err, expected])[5:]
+    turned = simulate_nd(model, z0, t, cycle_fields(family, U, theta + LOCK_PERTURBATION_RAD), frame="lab", kind="pwc")
+    assert turned.success
+    kept = np.abs(turned.Z[:: family.n_intervals, 2] - ref.Z[:: family.n_intervals, 2]) / LOCK_PERTURBATION_RAD
+    assert np.max(np.abs(kept - 1.0)) < 1e-6, kept
 
 
 def test_window_settings_reject_bad_values():
