@@ -18,10 +18,12 @@ a horizon, and
 
 The tube the plan uses is ε_p = (1 − margin)·ε: the margin is room for what the cycle model
 does not see (transients, interpolation). The correction's re-plans get half of it back
-(their bands stay within (1 − margin/2)·ε): a nominal that rides the edge of its tube, as
-least-energy plans do, leaves re-plans in the same tube no room to absorb a drift (seen on
-a 100 μm line: re-plans infeasible window after window, 24 μm short of the end). The
-verdict uses ε itself.
+(their bands stay within (1 − margin/2)·ε): a least-energy nominal rides the edge of its
+tube, and a re-plan that starts off the plan in the same tube may have no feasible point.
+(Measured on the 100 μm line with fields rotated to the measured heading: the wider tube
+took the end from 23.6 to 15.9 μm short; with the plan's headings, the committed setting,
+no 50 mT move needed a re-plan, so the choice is not measured there.) The verdict uses ε
+itself.
 
 Physical units at the boundary (μm, s, mT, rad); nondimensional inside.
 """
@@ -312,11 +314,12 @@ def plan_long_move(
     straight = _straight_cycles(family, a_max)
     sfits = straight[:, 2] <= eps_p
     a_str = float(straight[sfits][np.argmax(straight[sfits, 1]), 0]) if np.any(sfits) else a_max
+    d_str = float(np.max(straight[sfits, 1])) if np.any(sfits) else 0.0  # ℓ per cycle
     v_max = d_any * L / (P * tau)
     log_G = math.log(settings.max_growth) if math.isfinite(settings.max_growth) else math.inf
     figures: dict[str, Any] = {"hmax_mT": hmax, "a_max": a_max, "length_um": curve.length_um, "period_s": P * tau,
                                "speed_max_um_per_s": v_max, "straight_amplitude": a_str,
-                               "speed_max_straight_um_per_s": float(np.max(straight[sfits, 1])) * L / (P * tau) if np.any(sfits) else 0.0}
+                               "speed_max_straight_um_per_s": d_str * L / (P * tau)}
     # ---- 1. is the move possible? (no cycle covers more than d_any of the path)
     if settings.mode == "fixed_T":
         K = int(math.floor(S / P * (1 + 1e-12)))
@@ -331,8 +334,7 @@ def plan_long_move(
         # family swim further per cycle but cannot be repeated along a path that does not
         # turn as they do: on a 100 um line at 200 mT, cycles of 2.1 um gave 64 cycles
         # where ~340 are needed)
-        d_str = float(np.max(straight[sfits, 1])) if np.any(sfits) else d_any
-        K = int(math.ceil(MIN_TIME_OVERSHOOT * length / max(d_str, 1e-300))) + 2
+        K = int(math.ceil(MIN_TIME_OVERSHOOT * length / (d_str if d_str > 0 else d_any))) + 2
     # ---- 2. the cycle-scale plan
     theta_free = settings.theta0_rad is None
     start = curve.points[0] / L
@@ -343,7 +345,11 @@ def plan_long_move(
     kappa = curve.curvature(t_curve * tau) * L
     need = length / K
     a_guess = _amplitude_for(straight, grid, need, eps_p, a_str) if settings.mode == "fixed_T" else a_str
-    guess = initial_guess(family, t_curve, p_curve, tangent, kappa, K, a_guess, X0, theta_free, length)
+
+    def guess_of(K: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return initial_guess(family, t_curve, p_curve, tangent, kappa, K, a_guess, X0, theta_free, length)
+
+    guess = guess_of(K)
     eps_end = END_FRACTION * eps_p
     common = dict(theta_free=theta_free, eps_plan=eps_p, eps_end=eps_end, a_max=a_max, smoothness=settings.smoothness,
                   log_growth_budget=log_G)
@@ -363,7 +369,7 @@ def plan_long_move(
                 break
             K *= 2
             nlp = CycleNLP(family, pf.p, S, K)
-            guess = initial_guess(family, t_curve, p_curve, tangent, kappa, K, a_guess, X0, theta_free, length)
+            guess = guess_of(K)
         if not prog.usable or reached.size == 0:
             raise LongRangeInfeasible(
                 f"min_time: no schedule of {K} cycles reaches the path's end (progress solve: {prog.status}); "
@@ -378,7 +384,7 @@ def plan_long_move(
             if K <= prog.K:  # the progress schedule cut where it reached the end
                 g = (prog.X[: K + 1], prog.U[:K], prog.sigma[:K])
             else:  # it reached the end only in its last cycles: a fresh guess of K cycles
-                g = initial_guess(family, t_curve, p_curve, tangent, kappa, K, a_guess, X0, theta_free, length)
+                g = guess_of(K)
             plan = nlp.solve(g, X0, objective="energy", **common)
             if plan.usable:
                 break
