@@ -52,7 +52,7 @@ from ocp.files import atomic_write_text, to_json
 from ocp.problem import Problem
 from ocp.solution import Solution
 from ocp.solver import IpoptOptions, solve
-from ocp.verdict import deviation_um, resimulate
+from ocp.judge import deviation_um, resimulate
 from scenarios.registry import get as get_scenario
 from scenarios.registry import registry
 

@@ -32,6 +32,13 @@ from models.params import SwimmerParams
 from models.swimmer import build_model, joint_positions
 from ocp.paths import Path, SpeedProfile, Wavy
 
+
+
+class FigureNotApplicable(ValueError):
+    """A figure that does not apply to this result (e.g. shape loops of a swimmer with more
+    than two joints): the caller skips it with a note instead of failing the run."""
+
+
 PATH_COLOUR: str = "tab:blue"
 """Reference path (the paper draws it in blue)."""
 SWIMMER_COLOUR: str = "black"

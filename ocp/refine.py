@@ -130,7 +130,7 @@ def refine(
     """Refine from ``grid`` until the whole-horizon check passes; the last round's Solution
     with ``stats["refine"]`` (tol_um, verified, reason, every round's figures).
     ``check(sol)`` is the whole-horizon figure in μm, passed when at most ``tol_um`` (the
-    solver hands in the verdict, :func:`ocp.verdict.judge`: its largest re-simulated
+    solver hands in the verdict, :func:`ocp.judge.judge`: its largest re-simulated
     deviation, or more than ``tol_um`` when another of its checks fails); ``stop(sol)``
     ends the loop at once (an interrupted round)."""
     if not (isinstance(tol_um, (int, float)) and not isinstance(tol_um, bool) and math.isfinite(tol_um) and tol_um > 0):

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path as FsPath
 from typing import Any
 
@@ -23,10 +23,12 @@ import numpy as np
 from models.params import SwimmerParams
 from ocp.files import atomic_write_text, jsonable, to_json
 from ocp.paths import Path, path_from_dict
+from ocp.verdict import Verdict
 
-SOLUTION_FORMAT_VERSION: int = 2
-"""Version 2 adds the path, the horizon, the verdict and the re-simulation (version 1
-files still load: without them)."""
+SOLUTION_FORMAT_VERSION: int = 3
+"""Version 2 adds the path, the horizon, the verdict and the re-simulation; version 3 the
+verdict's whole record ("judgement", :class:`ocp.verdict.Verdict`). Older files still load:
+without what they lack."""
 RESIM_SUFFIX: str = "_resim"
 """Stem suffix of the re-simulated trajectory's files."""
 STATS_IN_SUMMARY: tuple[str, ...] = (
@@ -75,6 +77,8 @@ class Solution:
         verified: the fields, re-simulated, do what the Solution claims (ocp.verdict).
         verdict: "verified", "unverified: …", "solver failed: …", or "" (not judged).
         resim: the re-simulated trajectory (a Solution, method "resim"), or None.
+        judgement: the verdict's whole record (:class:`ocp.verdict.Verdict`, the same for
+            every kind of result), or None when not judged.
         stats: solver statistics and figures of merit (JSON-serialisable).
         multipliers: a collocation solve's constraint multipliers as densities in time
             (:mod:`ocp.warmstart`), for a primal-dual warm start on another grid; None
@@ -102,6 +106,7 @@ class Solution:
     verified: bool = False
     verdict: str = ""
     resim: "Solution | None" = None
+    judgement: Verdict | None = field(default=None, repr=False, compare=False)
     stats: dict[str, Any] = field(default_factory=dict)
     collocation: dict[str, Any] | None = None
     multipliers: dict[str, Any] | None = field(default=None, repr=False, compare=False)
@@ -220,6 +225,7 @@ class Solution:
             "p_ref_um": None if self.p_ref is None else self.p_ref,
             "collocation": self.collocation,
             "resim": resim_stem,
+            "judgement": None if self.judgement is None else self.judgement.to_dict(),
         }
 
     def save(self, stem: str | os.PathLike) -> tuple[FsPath, FsPath]:
@@ -250,6 +256,7 @@ class Solution:
         energy = meta.get("energy_mT2_s")
         path = None if meta.get("path") is None else path_from_dict(meta["path"])
         resim = None if not meta.get("resim") else cls.load(stem.with_name(meta["resim"]))
+        judgement = None if not meta.get("judgement") else Verdict.from_dict(meta["judgement"])
         return cls(
             method=meta["method"],
             params=params,
@@ -267,6 +274,7 @@ class Solution:
             verified=bool(meta.get("verified", False)),
             verdict=str(meta.get("verdict", "")),
             resim=resim,
+            judgement=None if judgement is None else replace(judgement, resim=resim),
             stats=meta.get("stats", {}),
             collocation=meta.get("collocation"),
         )

@@ -7,16 +7,15 @@ fields) whatever Ipopt reports. The solver decides ``status`` and ``success`` on
 (``ACCEPTED_STATUSES``); on failure the Solution carries the last iterate, ``status`` is
 Ipopt's return status and ``stats["hint"]`` says what to try (``FAILURE_HINTS``, with a
 number where a field bound is the likely cause). Then the verdict decides ``verified``:
-success is not enough (see :func:`ocp.verdict.judge`).
+success is not enough (see :func:`ocp.judge.judge`).
 
 A failed warm start can fall back (``fallback=True``): the other starts of INIT_KINDS are
 tried in turn on the same transcription, and ``stats["init"]`` names the start that won.
 
-Ctrl-C (SIGINT) or SIGTERM during Ipopt is honoured at the next iteration: for the
-duration of the Ipopt call (main thread only) the signal is recorded instead of acting
-(:func:`ocp.interrupts.stop_signals_deferred`) and the iteration callback turns it into
-a stop request; ``solve`` then returns the last iterate with status ``"interrupted"``
-(Ipopt's own status, "User_Requested_Stop", stays in ``stats["return_status"]``).
+Ctrl-C (SIGINT) or SIGTERM is a stop request (:mod:`ocp.interrupts`): during Ipopt it is
+honoured at the next iteration (:mod:`ocp.nlp`'s callback), and ``solve`` returns the last
+iterate with status ``"interrupted"`` (Ipopt's own status, "User_Requested_Stop", stays in
+``stats["return_status"]``); it is never judged, and no other start is tried after it.
 """
 
 from __future__ import annotations
@@ -24,7 +23,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import MISSING, asdict, dataclass, field, fields, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 from types import MappingProxyType
 from typing import Any
 
@@ -33,16 +32,21 @@ import numpy as np
 
 from ocp import cascade, fatrop, refine as refinement, warmstart
 from ocp.collocation import Grid, Transcription, element_functions_cached, transcribe
-from ocp.interrupts import stop_signals_deferred
+from ocp.interrupts import check_stop, stop_on_signals
+from ocp.nlp import (
+    ACCEPTED_STATUSES,
+    INTERRUPTED_STATUS,
+    IpoptOptions,
+    IterationCallback,
+    build_ipopt,
+    run_nlp,
+)
 from ocp.problem import Problem
 from ocp.solution import Solution
-from ocp.verdict import Verdict, judge, with_verdict
+from ocp.judge import judge, with_verdict
+from ocp.verdict import Verdict
 from ocp.warmstart import WarmStart
 
-ACCEPTED_STATUSES: tuple[str, ...] = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-"""Ipopt return statuses counted as success."""
-PROGRESS_EVERY: int = 10
-"""Ipopt iterations between two progress lines."""
 INIT_KINDS: tuple[str, ...] = ("rest", "explicit", "cascade")
 """The named initial guesses (and the order in which a failed start falls back)."""
 INIT_AUTO: str = "auto"
@@ -50,15 +54,10 @@ INIT_AUTO: str = "auto"
 grids), "rest" below."""
 SOLVERS: tuple[str, ...] = ("ipopt", "fatrop")
 """The NLP solvers: Ipopt with MUMPS (the default) or fatrop (:mod:`ocp.fatrop`)."""
-WARM_START_PUSH: float = 1e-9
-"""Ipopt's warm_start_{bound,slack_bound,mult_bound}_push and _frac for a primal-dual
-start: the warm-started point is kept where it is, not pushed into the interior."""
 JIT_AUTO_ELEMENTS: int = 200
 """With jit="auto", compile the element Functions from this many collocation elements on:
 measured break-even of the 1.3-1.9 s compile against the evaluation time saved lies
 between 100 and 200 elements (benchmark problem, 2 cores)."""
-INTERRUPTED_STATUS: str = "interrupted"
-"""``Solution.status`` of a solve stopped by Ctrl-C (SIGINT) or SIGTERM."""
 INTERRUPTED_HINT: str = "stopped by Ctrl-C or SIGTERM: the last iterate is saved, it is not a solution"
 FAILURE_HINTS: Mapping[str, str] = MappingProxyType(
     {
@@ -105,70 +104,6 @@ NO_FALLBACK_STATUSES: frozenset[str] = frozenset({"Maximum_WallTime_Exceeded", "
 HINT_LINEAR_INTERVALS: int = 50
 """Field intervals of the linearised least-bound estimate in the point-mode hint (the
 controllability study's point-to-point grid, scenarios/controllability.py)."""
-
-
-@dataclass(frozen=True)
-class IpoptOptions:
-    """Every Ipopt option used (MUMPS linear solver).
-
-    Attributes:
-        tol: Ipopt's overall convergence tolerance (scaled NLP error).
-        constr_viol_tol: absolute constraint violation tolerance (nondimensional).
-        acceptable_tol, acceptable_constr_viol_tol, acceptable_iter: the
-            "Solved_To_Acceptable_Level" test (after acceptable_iter such iterations).
-        max_iter: iteration limit.
-        max_wall_time_s: wall-time limit (s).
-        print_level: Ipopt's verbosity (0 is silent).
-        mu_strategy: barrier update ("adaptive" or "monotone").
-        linear_solver: "mumps".
-        nlp_scaling_method: "gradient-based" or "none".
-        hessian_approximation: "exact" or "limited-memory".
-        bound_relax_factor: Ipopt's relaxation of the bounds.
-        mu_init, bound_push, bound_frac: the barrier's start and how far the initial
-            point is pushed inside its bounds (Ipopt's defaults).
-        warm_start_init_point, warm_start_*: a primal-dual start ("yes" with the
-            multipliers given; :meth:`warm`).
-        mumps_pivot_order: MUMPS's ordering (7: automatic, Ipopt's default; 0: AMD).
-    """
-
-    tol: float = 1e-8
-    constr_viol_tol: float = 1e-9
-    acceptable_tol: float = 1e-6
-    acceptable_constr_viol_tol: float = 1e-7
-    acceptable_iter: int = 15
-    max_iter: int = 3000
-    max_wall_time_s: float = 600.0
-    print_level: int = 0
-    mu_strategy: str = "adaptive"
-    linear_solver: str = "mumps"
-    nlp_scaling_method: str = "gradient-based"
-    hessian_approximation: str = "exact"
-    bound_relax_factor: float = 1e-10
-    mu_init: float = 0.1
-    bound_push: float = 1e-2
-    bound_frac: float = 1e-2
-    warm_start_init_point: str = "no"
-    warm_start_bound_push: float = 1e-3
-    warm_start_bound_frac: float = 1e-3
-    warm_start_slack_bound_push: float = 1e-3
-    warm_start_slack_bound_frac: float = 1e-3
-    warm_start_mult_bound_push: float = 1e-3
-    mumps_pivot_order: int = 7
-
-    def warm(self, mu_init: float) -> "IpoptOptions":
-        """These options for a primal-dual warm start with barrier parameter ``mu_init``."""
-        p = WARM_START_PUSH
-        return replace(
-            self, warm_start_init_point="yes", mu_init=mu_init, warm_start_bound_push=p, warm_start_bound_frac=p,
-            warm_start_slack_bound_push=p, warm_start_slack_bound_frac=p, warm_start_mult_bound_push=p,
-        )
-
-    def nlpsol_options(self) -> dict[str, Any]:
-        """Options dict for ``casadi.nlpsol(..., 'ipopt', opts)``."""
-        ip = asdict(self)
-        ip["max_wall_time"] = ip.pop("max_wall_time_s")
-        ip["sb"] = "yes"  # no banner
-        return {"ipopt": ip, "print_time": False}
 
 
 # ---- outcome, hints --------------------------------------------------------------------
@@ -281,16 +216,9 @@ def _check_ipopt_options(ipopt: Any) -> None:
             raise ValueError(f"ipopt.{f.name} must be {kind}, got {value!r}")
 
 
-def _build_solver(tr: Transcription, opts: dict[str, Any], ipopt: IpoptOptions) -> ca.Function:
-    """``casadi.nlpsol`` of ``tr``; options Ipopt rejects are a ValueError (one line)."""
-    try:
-        return ca.nlpsol("ocp", "ipopt", tr.nlp, opts)
-    except RuntimeError as err:
-        text = str(err)
-        if "option" not in text.lower():
-            raise
-        detail = [ln.strip() for ln in text.splitlines() if ln.strip()][-1].split(": ", 1)[-1]
-        raise ValueError(f"ipopt: Ipopt rejected the options ({detail}) in {ipopt!r}") from None
+def _build_solver(tr: Transcription, opts: dict[str, Any], ipopt: IpoptOptions, callback: IterationCallback | None) -> ca.Function:
+    """The Ipopt nlpsol of ``tr`` (:func:`ocp.nlp.build_ipopt`, with ``tr``'s derivatives)."""
+    return build_ipopt("ocp", tr.nlp, ipopt, callback, extra=opts)
 
 
 def _check_transcribed_path(tr: Transcription) -> None:
@@ -303,67 +231,6 @@ def _check_transcribed_path(tr: Transcription) -> None:
             raise ValueError(f"path {name}.position is not finite at {label} point {bad} of the grid: {arr[bad].tolist()}")
     if not math.isfinite(float(tr.field_scale)):
         raise ValueError(f"path {name}: its velocity is not finite on [0, T_s] (field scale {tr.field_scale!r})")
-
-
-class _Progress(ca.Callback):
-    """Ipopt iteration callback: every PROGRESS_EVERY iterations, call ``report`` (if
-    any); after each iteration, ask Ipopt to stop when ``stop_requests`` is non-empty
-    (the list of :func:`ocp.interrupts.stop_signals_deferred`)."""
-
-    def __init__(self, tr: Transcription, report: Callable[[dict[str, float]], None] | None) -> None:
-        ca.Callback.__init__(self)
-        self.nx_ = tr.layout.n_w
-        self.ng_ = int(tr.lbg.size)
-        self.lbg, self.ubg = tr.lbg, tr.ubg
-        self.report = report
-        self.stop_requests: list[int] = []
-        self.count = 0
-        self.t0 = time.perf_counter()
-        self.construct("progress", {})
-
-    def restart(self, stop_requests: list[int]) -> None:
-        """Count from zero again, for a new Ipopt run that stops on ``stop_requests``."""
-        self.stop_requests = stop_requests
-        self.count = 0
-        self.t0 = time.perf_counter()
-
-    def get_n_in(self) -> int:
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self) -> int:
-        return 1
-
-    def get_name_in(self, i: int) -> str:
-        return ca.nlpsol_out(i)
-
-    def get_name_out(self, i: int) -> str:
-        return "ret"
-
-    def get_sparsity_in(self, i: int) -> ca.Sparsity:
-        n = ca.nlpsol_out(i)
-        if n in ("f",):
-            return ca.Sparsity.scalar()
-        if n in ("x", "lam_x"):
-            return ca.Sparsity.dense(self.nx_)
-        if n in ("g", "lam_g"):
-            return ca.Sparsity.dense(self.ng_)
-        return ca.Sparsity(0, 0)
-
-    def eval(self, arg: list[ca.DM]) -> list[ca.DM]:
-        if self.report is not None and self.count % PROGRESS_EVERY == 0:
-            g = np.asarray(arg[ca.nlpsol_out().index("g")]).ravel()
-            viol = float(np.max(np.concatenate([[0.0], self.lbg - g, g - self.ubg])))
-            self.report(
-                {
-                    "iteration": self.count,
-                    "objective": float(arg[ca.nlpsol_out().index("f")]),
-                    "constraint_violation": viol,
-                    "elapsed_s": time.perf_counter() - self.t0,
-                }
-            )
-        self.count += 1
-        # a nonzero return asks Ipopt to stop (it returns User_Requested_Stop)
-        return [ca.DM(1 if self.stop_requests else 0)]
 
 
 def _print_progress(info: dict[str, float]) -> None:
@@ -482,7 +349,7 @@ class _Built:
     jit: bool
     tr: Transcription
     nlp_solver: ca.Function
-    callback: _Progress | None
+    callback: IterationCallback | None
     build_time_s: float
     explicit: Solution | None = None  # computed once if asked for
     solver: str = "ipopt"
@@ -498,10 +365,7 @@ class _Built:
         mu = float(start.mu_init)
         if mu not in self.warm_solvers:
             warm = self.ipopt.warm(mu)
-            opts = {**warm.nlpsol_options(), **self.tr.derivatives}
-            if self.callback is not None:
-                opts["iteration_callback"] = self.callback
-            self.warm_solvers[mu] = _build_solver(self.tr, opts, warm)
+            self.warm_solvers[mu] = _build_solver(self.tr, self.tr.derivatives, warm, self.callback)
         return self.warm_solvers[mu]
 
 
@@ -520,15 +384,12 @@ def _build(problem: Problem, grid: Grid, ipopt: IpoptOptions, progress: Any, jit
     tr = transcribe(problem, grid, jit=use_jit, order="stage" if solver == "fatrop" else "canonical")
     _check_transcribed_path(tr)
     report = None if not progress else (_print_progress if progress is True else progress)
-    cb: _Progress | None = None
+    cb: IterationCallback | None = None
     if solver == "fatrop":  # no iteration callback: fatrop's interface does not call one
         nlp_solver = fatrop.build(tr, fatrop_options)
     else:
-        opts = ipopt.nlpsol_options()
-        opts.update(tr.derivatives)
-        cb = _Progress(tr, report)
-        opts["iteration_callback"] = cb
-        nlp_solver = _build_solver(tr, opts, ipopt)
+        cb = IterationCallback(tr.layout.n_w, int(tr.lbg.size), report=report, name="progress")
+        nlp_solver = _build_solver(tr, tr.derivatives, ipopt, cb)
     return _Built(problem, grid, ipopt, use_jit, tr, nlp_solver, cb, time.perf_counter() - t_build,
                   solver=solver, fatrop_options=fatrop_options, jit_rule=jit)
 
@@ -598,31 +459,19 @@ def _run_solver(built: _Built, start: np.ndarray | WarmStart, info: dict[str, An
     """One solver run from ``start``: the Solution with the status and success decided once
     (not judged), and its multipliers (as densities, for the next warm start)."""
     tr = built.tr
-    args: dict[str, Any] = {"lbx": tr.lbx, "ubx": tr.ubx, "lbg": tr.lbg, "ubg": tr.ubg}
-    if isinstance(start, WarmStart):
-        args.update(x0=start.x0, lam_g0=start.lam_g0, lam_x0=start.lam_x0)
-    else:
-        args["x0"] = start
-    nlp_solver = built.solver_for(start)
-    t0, c0 = time.perf_counter(), time.process_time()
-    with stop_signals_deferred() as stop_requests:
-        if built.callback is not None:
-            built.callback.restart(stop_requests)
-        result = nlp_solver(**args)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    st = nlp_solver.stats()
-    x_opt = np.asarray(result["x"], dtype=float).ravel()
-    g_opt = np.asarray(result["g"], dtype=float).ravel()
+    warm = start if isinstance(start, WarmStart) else None
+    status_of = (lambda st: fatrop.status_of(st, built.fatrop_options)) if built.solver == "fatrop" else None
+    run = run_nlp(built.solver_for(start), x0=start if warm is None else warm.x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg,
+                  ubg=tr.ubg, lam_g0=None if warm is None else warm.lam_g0, lam_x0=None if warm is None else warm.lam_x0,
+                  callback=built.callback, status_of=status_of)
+    st, wall, cpu = run.stats, run.wall_s, run.cpu_s
+    x_opt, g_opt = run.x, run.g
     eval_keys = [k for k in st if k.startswith("t_wall_nlp_")]
-    viol = float(np.max(np.concatenate([[0.0], tr.lbg - g_opt, g_opt - tr.ubg])))
-    if built.solver == "fatrop":
-        status = fatrop.status_of(st, built.fatrop_options)
-    else:
-        status = str(st.get("return_status", "unknown"))
-    outcome = ipopt_outcome(status, bool(stop_requests))
+    viol = float(np.max(np.concatenate([[0.0], tr.lbg - g_opt, g_opt - tr.ubg])))  # rows only, as reported since v1
+    outcome = ipopt_outcome(run.return_status, run.interrupted)
     stats: dict[str, Any] = {
-        "iterations": int(st.get("iter_count", -1)),
-        "objective": float(result["f"]),
+        "iterations": run.iterations,
+        "objective": run.f,
         "wall_time_s": wall,
         "cpu_time_s": cpu,
         "build_time_s": built.build_time_s,
@@ -641,8 +490,7 @@ def _run_solver(built: _Built, start: np.ndarray | WarmStart, info: dict[str, An
         **info,
     }
     sol = tr.solution_from(x_opt, stats, status=outcome.status, success=outcome.success)
-    lam_g = np.asarray(result["lam_g"], dtype=float).ravel()
-    lam_x = np.asarray(result["lam_x"], dtype=float).ravel()
+    lam_g, lam_x = run.lam_g, run.lam_x
     if np.all(np.isfinite(lam_g)) and np.all(np.isfinite(lam_x)):
         sol.multipliers = warmstart.densities(tr, lam_g, lam_x)
     return sol
@@ -720,7 +568,7 @@ def solve(
             from rest, then doubling up, each level warm-started primal and dual;
             stats["cascade"] lists every level), or a Solution to resample.
         ipopt: Ipopt options.
-        progress: None/False (quiet), True (print a line every PROGRESS_EVERY iterations)
+        progress: None/False (quiet), True (print a line every ocp.nlp.PROGRESS_EVERY iterations)
             or a callable receiving a dict (iteration, objective, constraint_violation,
             elapsed_s) as often (Ipopt only: fatrop calls no iteration callback).
         jit: compile the element Functions with the system C compiler (see
@@ -731,7 +579,7 @@ def solve(
         fallback: when the solve from ``init`` fails, try the other starts of INIT_KINDS
             (in that order) before reporting the failure (not after a time limit);
             stats["attempts"] lists them.
-        verdict: judge the result (:func:`ocp.verdict.judge`: re-simulation, tube or
+        verdict: judge the result (:func:`ocp.judge.judge`: re-simulation, tube or
             target, open-loop growth); without it ``verified`` stays False.
         explicit: the explicit method's Solution on this problem, if already computed (with
             the caller's stopping rules): the "explicit" start and the field-bound hint use
@@ -758,6 +606,15 @@ def solve(
     KeyboardInterrupt as usual; during the verdict it is caught and the Solution is
     returned as interrupted. Bad arguments are a ValueError.
     """
+    _check_solve_args(problem, grid, init, ipopt, progress, jit, explicit, solver, fatrop_options, refine, duals)
+    with stop_on_signals():
+        return _solve_guarded(problem, grid, init, ipopt, progress, jit=jit, fallback=fallback, verdict=verdict,
+                              explicit=explicit, solver=solver, refine=refine, duals=duals, fatrop_options=fatrop_options)
+
+
+def _check_solve_args(problem: Any, grid: Any, init: Any, ipopt: Any, progress: Any, jit: Any, explicit: Any, solver: Any,
+                      fatrop_options: Any, refine: Any, duals: Any) -> None:
+    """ValueError naming the first bad argument of :func:`solve`."""
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be an ocp.problem.Problem, got {type(problem).__name__}")
     if not isinstance(grid, Grid):
@@ -782,6 +639,12 @@ def solve(
         raise ValueError(f"refine must be None or a positive tolerance in um, got {refine!r}")
     if not isinstance(duals, (bool, np.bool_)):
         raise ValueError(f"duals must be a bool, got {duals!r}")
+
+
+def _solve_guarded(problem: Problem, grid: Grid, init: str | Solution, ipopt: IpoptOptions, progress: Any, *, jit: bool | str,
+                   fallback: bool, verdict: bool, explicit: Solution | None, solver: str, refine: float | None, duals: bool,
+                   fatrop_options: fatrop.FatropOptions) -> Solution:
+    """The body of :func:`solve`, within its stop guard."""
     if isinstance(init, str) and init == INIT_AUTO:
         init = "cascade" if grid.counts is None and grid.N >= cascade.AUTO_N else "rest"
     if isinstance(init, str) and init == "cascade" and grid.counts is not None:
@@ -804,6 +667,7 @@ def solve(
     try:
         if last_verdict is None or last_verdict.tol_um != problem.resim_tolerance_um:
             last_verdict = judge(sol, problem)
+        check_stop("the verdict")
         return with_verdict(sol, last_verdict)
     except KeyboardInterrupt:  # during the verdict: the run stops, the iterate is not judged
         stats = {**sol.stats, "interrupted": True, "hint": INTERRUPTED_HINT, "resim_status": "skipped: interrupted"}

@@ -16,11 +16,8 @@ import tempfile
 from pathlib import Path as FsPath
 from typing import Any
 
-EXIT_OK = 0
-EXIT_SOLVER_FAILED = 1
-EXIT_BAD_INPUT = 2
-EXIT_UNVERIFIED = 3
-EXIT_INTERRUPTED = 130
+from scenarios.exit_codes import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_SOLVER_FAILED, EXIT_UNVERIFIED, worst
+
 DEFAULT_OUT = FsPath("results")
 OVERRIDE_KEYS: tuple[str, ...] = (
     "N", "degree", "scheme", "elements", "mode", "eps_um", "weight", "delta", "hmax_mT", "init", "max_iter",
@@ -239,8 +236,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
             print(f"[{sc.name}] interrupted: partial results saved with status 'interrupted'", file=sys.stderr)
             return EXIT_INTERRUPTED
         codes.append(_report(sc.name, res))
-    # a failure outranks an unverified plan: both are reported, the worse one is the status
-    return EXIT_SOLVER_FAILED if EXIT_SOLVER_FAILED in codes else max(codes, default=EXIT_OK)
+    return worst(codes)
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -325,7 +321,13 @@ def _use_file_backend() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ocp.interrupts import sigterm_as_interrupt
+    """Run one command; its exit status (scenarios.exit_codes).
+
+    The whole command runs inside the stop guard (:mod:`ocp.interrupts`): Ctrl-C and SIGTERM
+    set a flag the computation checks between CasADi calls; the command saves what it has and
+    exits 130 (also when the stop came too late to interrupt anything).
+    """
+    from ocp.interrupts import stop_on_signals
 
     args = build_parser().parse_args(argv)
     _use_file_backend()
@@ -341,8 +343,12 @@ def main(argv: list[str] | None = None) -> int:
         "sweep": lambda: _cmd_sweep(args),
     }[args.command]
     try:
-        with sigterm_as_interrupt():
-            return handler()
+        with stop_on_signals() as stop:
+            code = handler()
+        if stop and code != EXIT_INTERRUPTED:  # a stop that came too late to interrupt anything
+            print("interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        return code
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -73,7 +73,8 @@ from ocp.solution import Solution
 from ocp.solver import solve
 from scenarios.progress import progress as progress_bar
 from scenarios.registry import Scenario, ScenarioError, get, load_file
-from scenarios.runner import FIGURE_DPI, versions
+from scenarios.figures import FIGURE_DPI
+from scenarios.runner import versions
 
 METHODS: tuple[str, ...] = ("open_loop", "open_loop_body", "tvlqr", "mpc")
 """The execution methods, in the order of tables and figures."""

@@ -51,7 +51,9 @@ from ocp.collocation import Grid
 from ocp.gait import CycleGuess, Gait, GaitLibrary, GaitProblem, GaitSolver, VERIFY_CYCLES
 from ocp.sinusoid import SEARCH_BETAS_RAD, SEARCH_PERIODS_TAU, SinusoidOrbit, best_sinusoid, steady_orbit
 from ocp.files import StagedFolder, atomic_write_text, to_json
-from scenarios.runner import FIGURE_DPI, _save_figure, versions
+from scenarios.figures import FIGURE_DPI
+from scenarios.figures import save_with as _save_figure
+from scenarios.runner import versions
 
 SPEC_DIR: str = "gaits"
 """Folder of the built-in specifications under ``scenarios/data``."""

@@ -16,7 +16,6 @@ from __future__ import annotations
 import glob
 import os
 import sys
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 from typing import Any
@@ -26,16 +25,17 @@ import matplotlib.pyplot as plt
 
 from models.swimmer import SwimmerModel, build_model
 from ocp import plots
-from ocp.files import StagedFolder, atomic_write, atomic_write_text, to_json
-from ocp.interrupts import stop_signals_deferred
+from ocp.interrupts import StopRequested, check_stop
 from ocp.solution import Solution
 from ocp.solver import INTERRUPTED_STATUS, solve
-from ocp.verdict import judge, with_verdict
+from ocp.judge import judge, with_verdict
+from scenarios.figures import save_figure, save_with
 from scenarios.progress import progress as progress_bar
 from scenarios.registry import OcpSettings, Scenario
+from scenarios.staging import staged_run
 
-FIGURE_DPI: int = 110
-"""Resolution of the PNG figures."""
+COMPARISON_FILE: str = "comparison.json"
+"""The comparison table's file in OUT/NAME/compare/."""
 RUN_STATUSES: tuple[str, ...] = ("verified", "unverified", "ocp_failed", "interrupted")
 """summary.json "status" of a scenario run: the optimal control's verdict, its failure, or a stop."""
 
@@ -93,11 +93,6 @@ class RunResult:
         return "interrupted" if self.interrupted else run_status(self.ocp)
 
 
-def _save_figure(out: FsPath, name: str, write: Callable[[str], Any]) -> None:
-    """Write a figure file atomically (no half-written figure after an interruption)."""
-    atomic_write(out / name, write)
-
-
 def _title(sc: Scenario, label: str, sol: Solution) -> str:
     note = plots.verdict_note(sol)
     return f"{sc.name} — {label}: {sol.status}" + (f"\n{note}" if note else "")
@@ -110,19 +105,14 @@ def _figures(out: FsPath, sc: Scenario, sols: dict[str, Solution], gif: bool) ->
     for ax, (label, sol) in zip(axes[0], sols.items()):
         plots.snapshots(sol, ax=ax, title=_title(sc, label, sol))
     fig.tight_layout()
-    _save_figure(out, "snapshots.png", lambda f: fig.savefig(f, dpi=FIGURE_DPI))
-    plt.close(fig)
-    written.append("snapshots.png")
+    written.append(save_figure(out, "snapshots.png", fig))
     for label, sol in sols.items():
-        fig = plots.timeseries(sol, title=_title(sc, label, sol))
-        _save_figure(out, f"timeseries_{label}.png", lambda f: fig.savefig(f, dpi=FIGURE_DPI))
-        plt.close(fig)
-        written.append(f"timeseries_{label}.png")
+        check_stop("figures")
+        written.append(save_figure(out, f"timeseries_{label}.png", plots.timeseries(sol, title=_title(sc, label, sol))))
     if gif:
         ocp = sols.get("ocp")
         best = ocp if ocp is not None and ocp.success else next(iter(sols.values()))
-        _save_figure(out, "swimmer.gif", lambda f: plt.close(plots.animate(best, f)))
-        written.append("swimmer.gif")
+        written.append(save_with(out, "swimmer.gif", lambda f: plt.close(plots.animate(best, f))))
     return written
 
 
@@ -155,15 +145,15 @@ def solve_scenario(
     "unverified"), "ocp_failed" or "interrupted"; each method's entry is its
     ``Solution.summary()`` (status, verdict, re-simulated error, open-loop growth, …).
 
-    Ctrl-C or SIGTERM (KeyboardInterrupt, or an optimal control returned as "interrupted")
-    stops the run: what exists is saved, summary.json says ``"status": "interrupted"`` (and
-    ``"interrupted_during"``), and ``RunResult.interrupted`` is set. Any other exception
-    discards the staged folder (the previous results stay) and propagates.
+    Ctrl-C or SIGTERM (a stop request, or an optimal control returned as "interrupted")
+    stops the run (:mod:`scenarios.staging`): what exists is saved, summary.json says
+    ``"status": "interrupted"`` (and ``"interrupted_during"``), and ``RunResult.interrupted``
+    is set. Any other exception discards the staged folder (the previous results stay) and
+    propagates.
     """
     settings = sc.ocp if settings is None else settings
     model: SwimmerModel = build_model(sc.params)
     problem = sc.problem(settings, model=model)
-    stage = StagedFolder(out_root / sc.name)
     result = RunResult(sc.name, out_root / sc.name, {})
     sols: dict[str, Solution] = {}
     summary: dict[str, Any] = {
@@ -174,79 +164,67 @@ def solve_scenario(
         "methods": {},
         "files": {},
     }
-    step = "explicit method"
-    try:
-        log(f"[{sc.name}] explicit method (exact tracking) over T = {sc.T_s:.4g} s ...")
-        ex = sc.explicit_solution(model)
-        ex = with_verdict(ex, judge(ex, model=model))
-        sols["explicit"] = result.explicit = ex
-        summary["methods"]["explicit"] = ex.summary()
-        summary["files"]["explicit"] = _save_method(stage.dir, "explicit", ex)
-        log(
-            f"[{sc.name}] explicit: {ex.status} at t = {ex.t[-1]:.4g} s, energy {ex.energy_mT2_s:.4g} mT^2 s, "
-            f"max |H| {ex.max_field_mT:.4g} mT"
-        )
-        _log_verdict(log, sc.name, "explicit", ex)
-        g = settings.grid
-        log(
-            f"[{sc.name}] optimal control: mode {problem.mode}, N = {g.N}, {g.scheme} degree {g.degree}, "
-            f"{g.elements} elements/interval, init {settings.start()}"
-            + (f", mesh refinement to {problem.resim_tolerance_um:.3g} um" if settings.refine else "") + " ..."
-        )
-        step = "optimal control"
-        refine_um = problem.resim_tolerance_um if settings.refine else None
-        oc = solve(problem, g, init=settings.start(), ipopt=sc.ipopt(settings), progress=progress, fallback=True, explicit=ex,
-                   refine=refine_um, solver=settings.solver)
+    with staged_run(out_root / sc.name, summary) as run:
+        run.on_stop(lambda: summary["files"].update({k: _save_method(run.dir, k, v) for k, v in sols.items()}))
+        run.enter("explicit method")
+        sols["explicit"] = result.explicit = _explicit(sc, model, run, log)
+        run.enter("optimal control")
+        oc = _optimal_control(sc, problem, settings, sols["explicit"], progress, log)
         sols["ocp"] = result.ocp = oc
         summary["methods"]["ocp"] = oc.summary()
-        summary["files"]["ocp"] = _save_method(stage.dir, "ocp", oc)
+        summary["files"]["ocp"] = _save_method(run.dir, "ocp", oc)
         if oc.status == INTERRUPTED_STATUS:
-            result.interrupted = True
-            summary["status"] = "interrupted"
-            summary["interrupted_during"] = step
-        else:
-            won = oc.stats.get("init")
-            asked = oc.stats.get("init_requested")
-            start = f" (start {asked} failed, {won} won)" if asked and asked != won and oc.success else ""
-            log(
-                f"[{sc.name}] ocp: {oc.status} in {oc.stats.get('iterations')} iterations{start}, "
-                f"{oc.stats.get('wall_time_s', float('nan')):.3g} s; objective {oc.stats.get('objective', float('nan')):.6g}, "
-                f"energy {oc.energy_mT2_s:.4g} mT^2 s"
-            )
-            if "refine" in oc.stats:
-                rf = oc.stats["refine"]
-                log(f"[{sc.name}] mesh refinement: {len(rf['rounds']) - 1} rounds, {oc.stats['grid']['n_elements']} elements "
-                    f"(from {g.n_elements}); {rf['reason']}")
-            _log_verdict(log, sc.name, "ocp", oc)
-        step = "figures"
-        if not result.interrupted:
-            result.files += _figures(stage.dir, sc, sols, gif)
-    except KeyboardInterrupt:
-        result.interrupted = True
-        summary["status"] = "interrupted"
-        summary["interrupted_during"] = step
-        try:
-            with stop_signals_deferred():
-                for label, sol in sols.items():
-                    summary["files"][label] = _save_method(stage.dir, label, sol)
-        except BaseException:
-            stage.discard()
-            raise
-    except BaseException:
-        stage.discard()
-        raise
-    summary.setdefault("status", run_status(result.ocp))
+            raise StopRequested("the optimal control was interrupted")
+        run.enter("figures")
+        result.files += _figures(run.dir, sc, sols, gif)
+        summary["status"] = run_status(result.ocp)
+    result.interrupted = run.interrupted
     result.summary = summary
-    try:
-        with stop_signals_deferred() as late:
-            atomic_write_text(stage.dir / "summary.json", to_json(summary))
-        stage.commit()
-    except BaseException:
-        stage.discard()
-        raise
-    if late and not result.interrupted:  # a stop request while writing: the results are whole, now stop
-        raise KeyboardInterrupt
     return result
+
+
+def _explicit(sc: Scenario, model: SwimmerModel, run: Any, log: Any) -> Solution:
+    """The explicit method, judged, saved into the run's folder and its summary."""
+    log(f"[{sc.name}] explicit method (exact tracking) over T = {sc.T_s:.4g} s ...")
+    ex = sc.explicit_solution(model)
+    ex = with_verdict(ex, judge(ex, model=model))
+    run.summary["methods"]["explicit"] = ex.summary()
+    run.summary["files"]["explicit"] = _save_method(run.dir, "explicit", ex)
+    log(
+        f"[{sc.name}] explicit: {ex.status} at t = {ex.t[-1]:.4g} s, energy {ex.energy_mT2_s:.4g} mT^2 s, "
+        f"max |H| {ex.max_field_mT:.4g} mT"
+    )
+    _log_verdict(log, sc.name, "explicit", ex)
+    return ex
+
+
+def _optimal_control(sc: Scenario, problem: Any, settings: OcpSettings, ex: Solution, progress: bool, log: Any) -> Solution:
+    """The optimal control from the scenario's start (falling back to the others), judged."""
+    g = settings.grid
+    log(
+        f"[{sc.name}] optimal control: mode {problem.mode}, N = {g.N}, {g.scheme} degree {g.degree}, "
+        f"{g.elements} elements/interval, init {settings.start()}"
+        + (f", mesh refinement to {problem.resim_tolerance_um:.3g} um" if settings.refine else "") + " ..."
+    )
+    refine_um = problem.resim_tolerance_um if settings.refine else None
+    oc = solve(problem, g, init=settings.start(), ipopt=sc.ipopt(settings), progress=progress, fallback=True, explicit=ex,
+               refine=refine_um, solver=settings.solver)
+    if oc.status == INTERRUPTED_STATUS:
+        return oc
+    won = oc.stats.get("init")
+    asked = oc.stats.get("init_requested")
+    start = f" (start {asked} failed, {won} won)" if asked and asked != won and oc.success else ""
+    log(
+        f"[{sc.name}] ocp: {oc.status} in {oc.stats.get('iterations')} iterations{start}, "
+        f"{oc.stats.get('wall_time_s', float('nan')):.3g} s; objective {oc.stats.get('objective', float('nan')):.6g}, "
+        f"energy {oc.energy_mT2_s:.4g} mT^2 s"
+    )
+    if "refine" in oc.stats:
+        rf = oc.stats["refine"]
+        log(f"[{sc.name}] mesh refinement: {len(rf['rounds']) - 1} rounds, {oc.stats['grid']['n_elements']} elements "
+            f"(from {g.n_elements}); {rf['reason']}")
+    _log_verdict(log, sc.name, "ocp", oc)
+    return oc
 
 
 def compare_scenario(sc: Scenario, out_root: FsPath, progress: bool = True, log: Any = print) -> dict[str, Any]:
@@ -270,14 +248,15 @@ def compare_scenario(sc: Scenario, out_root: FsPath, progress: bool = True, log:
     problems = {label: sc.problem(settings, model=model) for label, settings in runs}  # bad input: before any work
     rows: dict[str, dict[str, Any]] = {}
     sols: dict[str, Solution] = {}
-    ex: Solution | None = None
-    interrupted = False
-    try:
+    table: dict[str, Any] = {"scenario": sc.name, "status": "completed", "rows": rows, "versions": versions()}
+    with staged_run(out_root / sc.name / "compare", table, summary_file=COMPARISON_FILE) as run:
+        run.enter("explicit method")
         ex = sc.explicit_solution(model)
         ex = with_verdict(ex, judge(ex, model=model))
         rows["explicit"] = ex.summary()
         previous_tube: Solution | None = None
         for label, settings in progress_bar(runs, len(runs), f"[{sc.name}] compare", enabled=progress):
+            run.enter(label)
             init: Any = settings.start()
             if label.startswith("tube") and previous_tube is not None:
                 # continuation in ε: the optimum of the next smaller tube is feasible here
@@ -286,36 +265,17 @@ def compare_scenario(sc: Scenario, out_root: FsPath, progress: bool = True, log:
             sols[label] = sol
             rows[label] = sol.summary()
             rows[label]["attempts"] = sol.stats.get("attempts")
+            sol.save(run.dir / _mode_stem(label, sol))
             if label.startswith("tube") and sol.success:
                 previous_tube = sol
             if sol.status == INTERRUPTED_STATUS:
-                interrupted = True
-                break
-    except KeyboardInterrupt:
-        interrupted = True
-    if interrupted and progress:
+                raise StopRequested(f"the {label} solve was interrupted")
+        run.enter("figures")
+        _compare_figures(run.dir, sc, ex, sols, eps_list)
+    if run.interrupted and progress:
         sys.stderr.write("\n")
-    table: dict[str, Any] = {
-        "scenario": sc.name,
-        "status": "interrupted" if interrupted else "completed",
-        "rows": rows,
-        "versions": versions(),
-    }
-    stage = StagedFolder(out_root / sc.name / "compare")
-    try:
-        with stop_signals_deferred() as late:
-            atomic_write_text(stage.dir / "comparison.json", to_json(table))
-        if late:
-            interrupted = True
-            table["status"] = "interrupted"
-            atomic_write_text(stage.dir / "comparison.json", to_json(table))
-        if not interrupted and ex is not None:
-            _compare_figures(stage.dir, sc, ex, sols, eps_list)
-        stage.commit()
-    except BaseException:
-        stage.discard()
-        raise
-    table["interrupted"] = interrupted
+    table.pop("interrupted_during", None)
+    table["interrupted"] = run.interrupted
     for label, row in rows.items():
         log(
             f"  {label:18s} {row['status']:28s} {_verdict_word(row):10s} energy {_fmt(row['energy_mT2_s'])} mT^2 s  max|H| "
@@ -323,6 +283,13 @@ def compare_scenario(sc: Scenario, out_root: FsPath, progress: bool = True, log:
             f"min D {_fmt(row['min_D'])}  start {row.get('init') or '-'}"
         )
     return table
+
+
+def _mode_stem(label: str, sol: Solution) -> str:
+    """File stem of one comparison row's Solution: "exact", "penalty", "tube_eps=0.5", with
+    "_failed"/"_interrupted" when it is the last iterate of a solve that did not succeed."""
+    stem = label.replace(" ", "_")
+    return stem if sol.success else f"{stem}_{'interrupted' if sol.status == INTERRUPTED_STATUS else 'failed'}"
 
 
 def _verdict_word(row: dict[str, Any]) -> str:
@@ -347,8 +314,7 @@ def _compare_figures(out: FsPath, sc: Scenario, ex: Solution, sols: dict[str, So
     ax.set_title(f"{sc.name}: exact tracking vs optimal control\n(green: verified, orange: unverified, red: not solved)",
                  fontsize=10)
     fig.tight_layout()
-    _save_figure(out, "comparison.png", lambda f: fig.savefig(f, dpi=FIGURE_DPI))
-    plt.close(fig)
+    save_figure(out, "comparison.png", fig)
     if eps_list:
         tube = [(e, sols[f"tube eps={e:g}"]) for e in eps_list]
         fig, ax = plt.subplots(figsize=(6, 4.2))
@@ -368,5 +334,4 @@ def _compare_figures(out: FsPath, sc: Scenario, ex: Solution, sols: dict[str, So
         ax.set_title(f"{sc.name}: energy against tracking tolerance", fontsize=10)
         ax.legend(fontsize=8)
         fig.tight_layout()
-        _save_figure(out, "pareto.png", lambda f: fig.savefig(f, dpi=FIGURE_DPI))
-        plt.close(fig)
+        save_figure(out, "pareto.png", fig)

@@ -49,7 +49,7 @@ from typing import Any
 import pandas as pd
 
 from ocp.files import atomic_write_bytes, to_json
-from ocp.interrupts import stop_signals_deferred
+from ocp.interrupts import check_stop, stop_signals_deferred
 from scenarios.sweep_cells import (
     CELL_OK,
     META_COLUMNS,
@@ -199,6 +199,7 @@ RowSink = Callable[[list[tuple[CellTask, dict[str, Any]]]], None]
 def execute_serial(tasks: Sequence[CellTask], sink: RowSink, progress: Progress) -> None:
     """Run the cells in this process, one after the other; each row goes to ``sink``."""
     for task in tasks:
+        check_stop("the sweep")
         progress.running = 1
         progress.draw()
         sink([(task, run_cell(task))])

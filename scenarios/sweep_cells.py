@@ -40,7 +40,7 @@ from ocp.interrupts import stop_signals_deferred
 from ocp.problem import Problem
 from ocp.solution import Solution
 from ocp.solver import INTERRUPTED_STATUS, solve
-from ocp.verdict import judge, with_verdict
+from ocp.judge import judge, with_verdict
 from scenarios.registry import Scenario, scenario_from_dict
 
 CELL_MAX_WALL_TIME_S: float = 1e6
@@ -176,7 +176,7 @@ def ocp_cell(ctx: CellContext) -> dict[str, Any]:
     method's Solution), with no wall-time limit (see CELL_MAX_WALL_TIME_S), on the scenario's
     own grid: without the command's mesh refinement, so that a cell's verdict reports the
     scenario's grid as it is. The row's ``verified``, ``verdict`` and ``resim_error_um`` are
-    the Solution's verdict (ocp.verdict.judge)."""
+    the Solution's verdict (ocp.judge.judge)."""
     sc = ctx.scenario
     settings = sc.ocp
     ipopt = replace(sc.ipopt(settings), max_wall_time_s=CELL_MAX_WALL_TIME_S)

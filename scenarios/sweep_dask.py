@@ -18,6 +18,8 @@ from typing import Any
 import dask
 from distributed import Client, LocalCluster, WorkerPlugin, as_completed
 
+from ocp.interrupts import check_stop
+
 from scenarios.sweep import ClusterLost, Progress, RowSink
 from scenarios.sweep_cells import CellTask, failed_row, run_cell
 
@@ -117,6 +119,7 @@ def execute_dask(client: Any, tasks: Sequence[CellTask], sink: RowSink, progress
     checked = time.monotonic()
     try:
         while not ac.is_empty():
+            check_stop("the sweep")  # a stop request (the command's guard): within POLL_S
             batch = ac.next_batch(block=False) if ac.has_ready() else []
             if not batch:
                 time.sleep(POLL_S)

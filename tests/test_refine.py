@@ -24,7 +24,7 @@ from ocp import refine
 from ocp.collocation import Grid
 from ocp.solution import Solution
 from ocp.solver import solve
-from ocp.verdict import comparison_times
+from ocp.judge import comparison_times
 from scenarios.registry import registry
 
 ONE_STEP_TRUTH_ELL = 1e-6

@@ -33,7 +33,9 @@ from ocp.paths import Line
 from ocp.problem import Problem
 from ocp.solution import Solution
 from ocp.solver import solve
-from ocp.verdict import GROWTH_WARN, judge, open_loop_growth, resimulate
+from ocp.judge import judge, open_loop_growth, resimulate
+from ocp.files import jsonable
+from ocp.verdict import GROWTH_WARN, Verdict
 from ocp import plots
 from scenarios import runner
 from scenarios.__main__ import EXIT_UNVERIFIED, main
@@ -87,7 +89,7 @@ def test_unstable_plans_end_unverified_with_exit_3(
         assert (folder / "snapshots.png").stat().st_size > 0 and (folder / "timeseries_ocp.png").stat().st_size > 0
 
 
-def test_a_verified_plan_flips_at_a_tenth_of_its_tolerance(paper_model) -> None:
+def test_a_verified_plan_flips_at_a_tenth_of_its_tolerance(paper_model, tmp_path: FsPath) -> None:
     sc = paper_model.params.scales
     path = Line(direction_rad=math.pi / 2, speed_um_per_s=0.05 * sc.length_um / (LINE_T_TAU * sc.time_s))
     T = LINE_T_TAU * sc.time_s
@@ -101,6 +103,16 @@ def test_a_verified_plan_flips_at_a_tenth_of_its_tolerance(paper_model) -> None:
     assert loose.verified and loose.reason == "verified"
     assert not tight.verified and tight.failed_check == "plan"
     assert f"leaves the plan by {dev:.3g} um" in tight.reason
+    # the Solution carries the whole record, and it survives a save and a load
+    assert base.judgement is not None and base.judgement.kind == "plan" and base.judgement.verified
+    assert base.judgement.verdict == base.verdict == "verified"
+    assert base.judgement.max_deviation_um == dev
+    again = Verdict.from_dict(json.loads(json.dumps(base.judgement.to_dict())))
+    assert jsonable(again.to_dict()) == jsonable(base.judgement.to_dict())  # NaN compares as null
+    base.save(tmp_path / "plan")
+    loaded = Solution.load(tmp_path / "plan")
+    assert loaded.judgement is not None and jsonable(loaded.judgement.to_dict()) == jsonable(base.judgement.to_dict())
+    assert loaded.judgement.resim is loaded.resim
     # the same through the Problem's option (what --resim-tol sets)
     sol = solve(Problem(paper_model, path, T, mode="tube", eps_um=0.5, resim_tol_um=tol / 10), Grid(N=10))
     assert not sol.verified and sol.verdict.startswith("unverified") and sol.stats["resim_tol_um"] == tol / 10
@@ -146,19 +158,3 @@ def test_failed_warm_start_falls_back_and_says_which_start_won(paper_model) -> N
     # the fallback's optimum is the optimum from rest
     direct = solve(prob, Grid(N=6), init="rest")
     assert sol.stats["objective"] == pytest.approx(direct.stats["objective"], rel=1e-12)
-
-
-def test_batched_exponential_matches_scipy() -> None:
-    # expm_batch (scaling and squaring, Taylor degree 12) against scipy's Padé expm, one
-    # matrix at a time, on matrices like the swimmer's A·dt: stiff (norms up to 1e3) and
-    # nilpotent parts (the rigid-motion columns). Both are accurate to ~1e-13 relative to
-    # the exponential's norm; squaring a dozen times loses at most a few digits more.
-    from ocp.verdict import expm_batch
-
-    rng = np.random.default_rng(1)
-    M = rng.standard_normal((30, 5, 5)) * np.logspace(-3, 2.5, 30)[:, None, None]
-    M[:, :, :2] = 0.0  # translation invariance: no column for x, y
-    E = expm_batch(M)
-    for k in range(M.shape[0]):
-        ref = scipy.linalg.expm(M[k])
-        assert np.max(np.abs(E[k] - ref)) <= 1e-10 * np.max(np.abs(ref))
