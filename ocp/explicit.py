@@ -65,6 +65,21 @@ EVENT_CHECK_STEP_TAU: float = 0.25
 """Largest spacing (τ) of the times at which the stop margins are checked; the output
 grid is refined by an integer factor until its spacing is at most this. (The default
 output grid of a 100 τ scenario already has this spacing.)"""
+DENSE_REL_FIELD_STEP: float = 0.1
+"""Largest relative change of the field between two output samples: where the field changes
+faster (approaching an alignment stop |H| grows like 1/D, to 1e5 mT), the output interval is
+cut in DENSE_SUBDIVISIONS until it does not (at most DENSE_MAX_ROUNDS times), so the sampled
+field, replayed piecewise linearly, reproduces the run to the verdict's tolerance."""
+DENSE_FIELD_FLOOR: float = 1.0
+"""The relative change is measured against the larger of the two samples' |H| and this
+fraction of the run's median |H|: a field small against the run's typical field (starting from
+rest, crossing zero) is not "changing fast". Measured with DENSE_REL_FIELD_STEP: rescue_line's
+sampled field, replayed, leaves its run by 0.0185 μm with uniform samples, by 1.5e-4 μm with 84
+samples added in its last 2 % before the alignment stop; circle and complex get none."""
+DENSE_SUBDIVISIONS: int = 8
+"""Pieces an output interval whose field changes too fast is cut into."""
+DENSE_MAX_ROUNDS: int = 6
+"""Rounds of cutting (each cut interval may be cut again): at most 8⁶ pieces per interval."""
 MAX_STEPS_PER_OUTPUT: int = 10_000
 """CVODES steps allowed between two output times of one integrator call (at most a check
 interval). The hardest stop measured, alignment at D_min = 1e-15 on a straight line away
@@ -100,7 +115,8 @@ class ExplicitOptions:
             tracking error below 1e-9 ℓ and the energy within 1e-7 relative on every
             registry scenario (against CVODES at rtol 1e-12).
         atol: absolute tolerance (nondimensional states: ℓ, rad; energy in H₀²τ).
-        n_out: number of output samples, evenly spaced on [0, t_stop]. The default is the
+        n_out: number of output samples, evenly spaced on [0, t_stop], plus those added where
+            the field changes fast (DENSE_REL_FIELD_STEP: before an alignment stop). The default is the
             field's sampling: replayed piecewise linearly (as the verdict re-simulates it),
             2001 samples re-simulate within 0.4e-3 ℓ of the closed loop on every registry
             scenario that completes, 401 samples were 2e-3 to 7.6e-3 ℓ off on circle and complex.
@@ -500,7 +516,39 @@ def _integrate(loop: _ClosedLoop, x0: np.ndarray, T: float, options: ExplicitOpt
     t_out = np.linspace(0.0, t_stop, n_out)
     X_out = np.vstack([x0, Xf[refine - 1 :: refine]])
     X_out[-1] = x_stop  # the located stop state (the final pass ends there to the integrator's tolerance)
+    t_out, X_out = _densified(loop, options, T, t_out, X_out, step.counts)
     return _Run(t_out, X_out, name, t_stop, message, step.counts)
+
+
+def _densified(loop: _ClosedLoop, options: ExplicitOptions, T: float, t: np.ndarray, X: np.ndarray,
+               counts: dict[str, int]) -> tuple[np.ndarray, np.ndarray]:
+    """The output samples with every interval whose field changes by more than
+    DENSE_REL_FIELD_STEP cut into DENSE_SUBDIVISIONS (from its start state: the closed loop
+    integrated again over it), DENSE_MAX_ROUNDS times at most."""
+    sub = None
+    for _ in range(DENSE_MAX_ROUNDS):
+        Hrows = loop.outputs(t, X)[0]
+        H = np.linalg.norm(Hrows, axis=1)
+        floor = DENSE_FIELD_FLOOR * float(np.median(H)) if np.any(H > 0) else 1.0
+        step = np.linalg.norm(np.diff(Hrows, axis=0), axis=1) / np.maximum(np.maximum(H[:-1], H[1:]), floor)
+        fast = np.nonzero(step > DENSE_REL_FIELD_STEP)[0]
+        if fast.size == 0:
+            break
+        sub = sub or _Integrator(loop, DENSE_SUBDIVISIONS, T, options)
+        t_new, X_new = [t], [X]
+        for k in fast:
+            try:
+                Xs = sub(X[k], float(t[k]), float(t[k + 1] - t[k]))
+            except RuntimeError:  # cannot be cut further (not seen): keep the interval as it is
+                continue
+            t_new.append(t[k] + (t[k + 1] - t[k]) * np.arange(1, DENSE_SUBDIVISIONS) / DENSE_SUBDIVISIONS)
+            X_new.append(Xs[:-1])
+        order = np.argsort(np.concatenate(t_new), kind="stable")
+        t, X = np.concatenate(t_new)[order], np.vstack(X_new)[order]
+    if sub is not None:
+        for key, value in sub.counts.items():
+            counts[key] += value
+    return t, X
 
 
 def _last_line(err: Exception) -> str:

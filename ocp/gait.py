@@ -63,6 +63,7 @@ from ocp.collocation import Grid, Layout, _assembly, _triplets, element_defects
 from ocp.problem import DEFAULT_ALPHA_MARGIN_RAD, DEFAULT_DELTA
 from ocp.sinusoid import SinusoidOrbit
 from ocp.files import atomic_write_text, to_json
+from ocp.solution import read_csv_table
 from ocp.solution import D_along, Solution
 from ocp.solver import IpoptOptions, ipopt_outcome
 
@@ -452,6 +453,7 @@ class Gait:
             control="piecewise_constant",
             energy_mT2_s=self.energy_mT2_s,
             stats={"gait": self.summary()},
+            field_frame="lab",
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -557,7 +559,7 @@ class GaitLibrary:
         nj = params.n_joints
         gaits = []
         for entry in meta.get("gaits", []):
-            data = np.loadtxt(root / entry["file"], delimiter=",", skiprows=1, ndmin=2)
+            _, _, data = read_csv_table(root / entry["file"])
             t, Z, H_lab = data[:, 0], data[:, 1 : 4 + nj], data[:, 6 + nj : 8 + nj]
             verification = dict(entry.get("verification") or {})
             if entry.get("D_cycle") is not None:

@@ -43,6 +43,60 @@ start: the warm-started point is kept where it is, not pushed into the interior.
 
 Report = Callable[[dict[str, float]], None]
 """A progress report: called with iteration, objective, constraint_violation, elapsed_s."""
+ABANDONED_STATUS: str = "Start_Abandoned"
+"""Status of a run stopped by the fail-fast rule (:class:`FailFast`): its iterates were not
+approaching feasibility, and another start was waiting."""
+BUDGET_STATUS: str = "Wall_Budget_Exhausted"
+"""Status of a run stopped because the command's total wall budget ran out."""
+
+
+@dataclass(frozen=True)
+class FailFast:
+    """When a start is abandoned for the next one: its iterates are not approaching feasibility.
+
+    Measured on the circle scenario (N = 80, tube 0.5 μm), whose explicit start runs 1 112
+    iterations to Infeasible_Problem_Detected while the rest start solves in 450: from the
+    explicit start the constraint violation jumps from 2.2e-2 to 62 within 50 iterations and
+    then stalls at 1.572 (less than 0.1 % change over the last 700 iterations); from rest it
+    starts at 0.16, rises to 0.66 and then falls by 10-50 % every 100 iterations to 5e-8.
+
+    Attributes:
+        min_growth_iterations: no divergence decision before this many iterations (Ipopt's
+            first steps from a near-feasible start may leave it; on the circle the explicit
+            start's violation is 94 at iteration 10).
+        min_iterations: no stall decision before this many iterations.
+        window: iterations over which progress is measured.
+        stall_ratio: a stall is a violation at the end of the window at least this fraction of
+            the violation at its start, while infeasible (1e-2 = "less than 1 % progress").
+        growth_factor, growth_floor: divergence is a violation above growth_factor × the least
+            one seen so far and above growth_floor (nondimensional).
+        infeasible_above: violation above which an iterate is infeasible (nondimensional).
+    """
+
+    min_growth_iterations: int = 10
+    min_iterations: int = 200
+    window: int = 100
+    stall_ratio: float = 0.99
+    growth_factor: float = 1000.0
+    growth_floor: float = 1.0
+    infeasible_above: float = 1e-6
+
+    def verdict(self, history: list[float]) -> str:
+        """"" while the run may go on, else why it is abandoned (``history``: the violation at
+        every iteration so far)."""
+        k = len(history)
+        if k == 0:
+            return ""
+        v = history[-1]
+        least = min(history)
+        if k >= self.min_growth_iterations and v > self.growth_floor and v > self.growth_factor * least:
+            return f"the constraint violation grew to {v:.3g}, {v / max(least, 1e-300):.3g} times the least seen ({least:.3g})"
+        if k >= max(self.min_iterations, self.window + 1) and v > self.infeasible_above:
+            before = history[-1 - self.window]
+            if v >= self.stall_ratio * before:
+                return (f"the constraint violation stalled at {v:.3g} (from {before:.3g} {self.window} iterations "
+                        "earlier)")
+        return ""
 
 
 @dataclass(frozen=True)
@@ -135,12 +189,19 @@ class IterationCallback(ca.Callback):
         self.reset(np.zeros(self.n_x), np.zeros(self.n_x), np.zeros(self.n_g), np.zeros(self.n_g))
         self.construct(name, {})
 
-    def reset(self, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> None:
-        """Before a run: its bounds; nothing kept, count from zero."""
+    def reset(self, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray, *,
+              fail_fast: FailFast | None = None, deadline: float | None = None) -> None:
+        """Before a run: its bounds, its fail-fast rule (None: run to the end) and its deadline
+        (time.monotonic(); None: none); nothing kept, count from zero."""
         self.bounds = tuple(np.asarray(b, dtype=float).ravel() for b in (lbx, ubx, lbg, ubg))
         self.best: tuple[float, np.ndarray, float] | None = None
+        self.least_infeasible: tuple[float, np.ndarray, float, int] | None = None
+        self.history: list[float] = []
+        self.fail_fast, self.deadline = fail_fast, deadline
         self.count = 0
         self.stopped = False
+        self.abandoned = ""
+        self.out_of_budget = False
         self.t0 = time.perf_counter()
 
     def get_n_in(self) -> int:
@@ -173,17 +234,27 @@ class IterationCallback(ca.Callback):
             viol = float(np.max(np.concatenate([[0.0], lbg - g, g - ubg])))
             self.report({"iteration": self.count, "objective": float(arg[names.index("f")]),
                          "constraint_violation": viol, "elapsed_s": time.perf_counter() - self.t0})
-        if self.keep_best_feasible:
-            x = np.asarray(arg[names.index("x")], dtype=float).ravel()
-            g = np.asarray(arg[names.index("g")], dtype=float).ravel()
-            f = float(arg[names.index("f")])
-            viol = violation(x, g, *self.bounds)
-            if viol <= self.feasibility_tol and (self.best is None or f < self.best[0]):
-                self.best = (f, x.copy(), viol)
+        x = np.asarray(arg[names.index("x")], dtype=float).ravel()
+        g = np.asarray(arg[names.index("g")], dtype=float).ravel()
+        f = float(arg[names.index("f")])
+        viol = violation(x, g, *self.bounds)
+        self.history.append(viol)
+        if self.keep_best_feasible and viol <= self.feasibility_tol and (self.best is None or f < self.best[0]):
+            self.best = (f, x.copy(), viol)
+        if self.least_infeasible is None or viol < self.least_infeasible[0]:
+            self.least_infeasible = (viol, x.copy(), f, self.count)
         self.count += 1
-        if stop_requested():  # a nonzero return asks Ipopt to stop (User_Requested_Stop)
+        # a nonzero return asks Ipopt to stop (it returns User_Requested_Stop)
+        if stop_requested():
             self.stopped = True
             return [ca.DM(1)]
+        if self.deadline is not None and time.monotonic() > self.deadline:
+            self.out_of_budget = True
+            return [ca.DM(1)]
+        if self.fail_fast is not None:
+            self.abandoned = self.fail_fast.verdict(self.history)
+            if self.abandoned:
+                return [ca.DM(1)]
         return [ca.DM(0)]
 
 
@@ -221,6 +292,12 @@ class NlpRun:
         max_violation: largest bound or constraint violation of ``x``.
         best_feasible: (f, x, violation) of the best feasible iterate seen, when kept.
         stats: the solver's own statistics (``Function.stats()``).
+        abandoned: why the fail-fast rule stopped the run ("" when it did not); status
+            ABANDONED_STATUS.
+        out_of_budget: the deadline stopped the run; status BUDGET_STATUS.
+        least_infeasible: (violation, x, f, iteration) of the least infeasible iterate seen
+            (the best iterate to keep when the run fails), None without a callback.
+        history: the constraint violation (rows and bounds) at every iteration.
     """
 
     x: np.ndarray
@@ -238,16 +315,23 @@ class NlpRun:
     max_violation: float
     best_feasible: tuple[float, np.ndarray, float] | None
     stats: dict[str, Any]
+    abandoned: str = ""
+    out_of_budget: bool = False
+    least_infeasible: tuple[float, np.ndarray, float, int] | None = None
+    history: tuple[float, ...] = ()
 
 
 def run_nlp(solver: ca.Function, *, x0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray,
             p: np.ndarray | None = None, lam_g0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
-            callback: IterationCallback | None = None, status_of: Callable[[dict[str, Any]], str] | None = None) -> NlpRun:
+            callback: IterationCallback | None = None, status_of: Callable[[dict[str, Any]], str] | None = None,
+            fail_fast: FailFast | None = None, deadline: float | None = None) -> NlpRun:
     """One run of ``solver`` from ``x0`` within a stop guard (see the module doc).
 
     ``callback`` is the IterationCallback the solver was built with (reset here);
     ``status_of`` reads the status from the solver's stats for solvers other than Ipopt
-    (fatrop), default ``stats["return_status"]``.
+    (fatrop), default ``stats["return_status"]``; ``fail_fast`` abandons a run whose iterates
+    do not approach feasibility (status ABANDONED_STATUS); ``deadline`` (time.monotonic())
+    stops it when the time is up (status BUDGET_STATUS). Both need the callback.
     """
     args: dict[str, Any] = {"x0": x0, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
     if p is not None:
@@ -257,7 +341,7 @@ def run_nlp(solver: ca.Function, *, x0: np.ndarray, lbx: np.ndarray, ubx: np.nda
     if lam_x0 is not None:
         args["lam_x0"] = lam_x0
     if callback is not None:
-        callback.reset(lbx, ubx, lbg, ubg)
+        callback.reset(lbx, ubx, lbg, ubg, fail_fast=fail_fast, deadline=deadline)
     t0, c0 = time.perf_counter(), time.process_time()
     with stop_on_signals() as flag:
         result = solver(**args)
@@ -269,20 +353,28 @@ def run_nlp(solver: ca.Function, *, x0: np.ndarray, lbx: np.ndarray, ubx: np.nda
     return_status = status_of(st) if status_of is not None else str(st.get("return_status", "unknown"))
     x = np.asarray(result["x"], dtype=float).ravel()
     g = np.asarray(result["g"], dtype=float).ravel()
+    abandoned = "" if callback is None or interrupted else callback.abandoned
+    out_of_budget = bool(callback is not None and not interrupted and not abandoned and callback.out_of_budget)
+    status = INTERRUPTED_STATUS if interrupted else (ABANDONED_STATUS if abandoned else (BUDGET_STATUS if out_of_budget else return_status))
     return NlpRun(
         x=x, f=float(result["f"]), g=g,
         lam_g=np.asarray(result["lam_g"], dtype=float).ravel(), lam_x=np.asarray(result["lam_x"], dtype=float).ravel(),
-        return_status=return_status, status=INTERRUPTED_STATUS if interrupted else return_status,
-        success=(not interrupted) and return_status in ACCEPTED_STATUSES, interrupted=interrupted,
+        return_status=return_status, status=status,
+        success=status in ACCEPTED_STATUSES, interrupted=interrupted,
         iterations=int(st.get("iter_count", -1)), wall_s=wall, cpu_s=cpu,
         max_violation=violation(x, g, np.asarray(lbx, dtype=float), np.asarray(ubx, dtype=float),
                                 np.asarray(lbg, dtype=float), np.asarray(ubg, dtype=float)),
-        best_feasible=None if callback is None else callback.best, stats=st,
+        best_feasible=None if callback is None else callback.best, stats=st, abandoned=abandoned,
+        out_of_budget=out_of_budget, least_infeasible=None if callback is None else callback.least_infeasible,
+        history=() if callback is None else tuple(callback.history),
     )
 
 
 __all__ = [
+    "ABANDONED_STATUS",
     "ACCEPTED_STATUSES",
+    "BUDGET_STATUS",
+    "FailFast",
     "INTERRUPTED_STATUS",
     "IpoptOptions",
     "IterationCallback",

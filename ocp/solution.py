@@ -27,10 +27,17 @@ from ocp.verdict import Verdict
 
 SOLUTION_FORMAT_VERSION: int = 3
 """Version 2 adds the path, the horizon, the verdict and the re-simulation; version 3 the
-verdict's whole record ("judgement", :class:`ocp.verdict.Verdict`). Older files still load:
-without what they lack."""
+verdict's whole record ("judgement", :class:`ocp.verdict.Verdict`), the field frame and the
+CSV's convention line. Older files still load: without what they lack."""
 RESIM_SUFFIX: str = "_resim"
 """Stem suffix of the re-simulated trajectory's files."""
+FIELD_FRAMES: tuple[str, ...] = ("body", "lab")
+"""Which field columns a trajectory's rows hold as the applied field: "body" (H_par, H_perp in
+S1's frame: what a collocation plan applies) or "lab" (Hx, Hy: what coils apply; the long
+moves and the gaits, whose field is fixed in the lab, or the start frame, over each row)."""
+CSV_CONVENTION_PREFIX: str = "# field "
+"""The first line of every trajectory CSV states its convention, e.g.
+``# field held per row: H_par,H_perp (S1 frame)``; readers skip lines starting with "#"."""
 STATS_IN_SUMMARY: tuple[str, ...] = (
     "iterations",
     "objective",
@@ -83,6 +90,9 @@ class Solution:
         multipliers: a collocation solve's constraint multipliers as densities in time
             (:mod:`ocp.warmstart`), for a primal-dual warm start on another grid; None
             otherwise. Not written to the files.
+        field_frame: which columns hold the applied field (FIELD_FRAMES): "body" (the
+            default, H is what was applied) or "lab" (the lab-frame field r_θ(t_k) H_k of each
+            row is what was applied and held; H is then its body-frame value at t_k).
         collocation: optional collocation data to sample between grid points:
             {"tau": (d+1,) local points in [0, 1] starting with 0,
              "Xc": (Ne, d+1, n+2) nondimensional states at those points of each of the
@@ -108,6 +118,7 @@ class Solution:
     resim: "Solution | None" = None
     judgement: Verdict | None = field(default=None, repr=False, compare=False)
     stats: dict[str, Any] = field(default_factory=dict)
+    field_frame: str = "body"
     collocation: dict[str, Any] | None = None
     multipliers: dict[str, Any] | None = field(default=None, repr=False, compare=False)
 
@@ -198,10 +209,17 @@ class Solution:
         alphas = [f"alpha{j + 1}" for j in range(self.params.n_joints)]
         return ["t", "x", "y", "theta", *alphas, "H_par", "H_perp", "Hx", "Hy"]
 
+    def csv_convention(self) -> str:
+        """The first line of the CSV: which field columns were applied, held or interpolated."""
+        cols, frame = ("H_par,H_perp", "S1 frame") if self.field_frame == "body" else ("Hx,Hy", "lab frame")
+        how = "held per row" if self.control == "piecewise_constant" else "sampled per row, linear in between"
+        return f"{CSV_CONVENTION_PREFIX}{how}: {cols} ({frame}); t s, x y um, angles rad, fields mT"
+
     def to_csv_text(self) -> str:
-        """The trajectory as CSV text (t s, x y μm, angles rad, fields mT)."""
+        """The trajectory as CSV text (t s, x y μm, angles rad, fields mT), its first line the
+        convention (:meth:`csv_convention`)."""
         data = np.column_stack([self.t, self.Z, self.H, self.H_lab])
-        lines = [",".join(self.columns())]
+        lines = [self.csv_convention(), ",".join(self.columns())]
         lines += [",".join(f"{v:.12g}" for v in row) for row in data]
         return "\n".join(lines) + "\n"
 
@@ -224,6 +242,7 @@ class Solution:
             "D": self.D,
             "p_ref_um": None if self.p_ref is None else self.p_ref,
             "collocation": self.collocation,
+            "field_frame": self.field_frame,
             "resim": resim_stem,
             "judgement": None if self.judgement is None else self.judgement.to_dict(),
         }
@@ -249,7 +268,7 @@ class Solution:
         meta = json.loads(stem.with_suffix(".json").read_text(encoding="utf-8"))
         params = SwimmerParams.from_dict(meta["params"])
         nj = params.n_joints
-        data = np.loadtxt(stem.with_suffix(".csv"), delimiter=",", skiprows=1, ndmin=2)
+        _, _, data = read_csv_table(stem.with_suffix(".csv"))
         t, Z, H = data[:, 0], data[:, 1 : 4 + nj], data[:, 4 + nj : 6 + nj]
         p_ref = None if meta.get("p_ref_um") is None else np.asarray(meta["p_ref_um"], dtype=float)
         D = np.asarray([np.nan if d is None else d for d in meta["D"]], dtype=float)
@@ -276,6 +295,7 @@ class Solution:
             resim=resim,
             judgement=None if judgement is None else replace(judgement, resim=resim),
             stats=meta.get("stats", {}),
+            field_frame=str(meta.get("field_frame", "body")),
             collocation=meta.get("collocation"),
         )
 
@@ -290,6 +310,29 @@ class Solution:
         if kind == "timeseries":
             return plots.timeseries(self, **kwargs)
         raise ValueError(f"unknown plot kind {kind!r}; use 'snapshots' or 'timeseries'")
+
+
+def read_csv_table(path: str | os.PathLike) -> tuple[str, list[str], np.ndarray]:
+    """A trajectory CSV of the product (or one written the same way): its convention line
+    ("" when the file has none: files written before it was added), its column names and
+    its rows (n_rows, n_columns). ValueError naming the file when it is not such a table."""
+    p = FsPath(path)
+    try:
+        lines = p.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as err:
+        raise ValueError(f"{p}: cannot be read as a CSV table ({err})") from None
+    convention = next((ln for ln in lines if ln.startswith(CSV_CONVENTION_PREFIX)), "")
+    body = [ln for ln in lines if ln.strip() and not ln.startswith("#")]
+    if len(body) < 2:
+        raise ValueError(f"{p}: needs a header line and at least one row, got {len(body)} lines")
+    names = [c.strip() for c in body[0].split(",")]
+    try:
+        data = np.array([[float(v) for v in ln.split(",")] for ln in body[1:]], dtype=float)
+    except ValueError as err:
+        raise ValueError(f"{p}: a row is not numbers ({err})") from None
+    if data.ndim != 2 or data.shape[1] != len(names):
+        raise ValueError(f"{p}: rows must have the {len(names)} columns of the header")
+    return convention, names, data
 
 
 def D_along(model: Any, Z_phys: np.ndarray) -> np.ndarray:

@@ -22,9 +22,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import MISSING, dataclass, field, fields, replace
-from types import MappingProxyType
 from typing import Any
 
 import casadi as ca
@@ -32,12 +31,28 @@ import numpy as np
 
 from ocp import cascade, fatrop, refine as refinement, warmstart
 from ocp.collocation import Grid, Transcription, element_functions_cached, transcribe
+from ocp.diagnosis import Violation, relaxations, summarise, violations
 from ocp.interrupts import check_stop, stop_on_signals
+from ocp.guesses import explicit_guess, guess_from_solution, rest_guess
+from ocp.hints import (
+    FAILURE_HINTS,
+    FIELD_BOUND_STATUSES,
+    GENERIC_HINT,
+    INTERRUPTED_HINT,
+    Outcome,
+    failure_hint,
+    field_bound_hint,
+    ipopt_outcome,
+)
 from ocp.nlp import (
+    ABANDONED_STATUS,
     ACCEPTED_STATUSES,
+    BUDGET_STATUS,
     INTERRUPTED_STATUS,
+    FailFast,
     IpoptOptions,
     IterationCallback,
+    NlpRun,
     build_ipopt,
     run_nlp,
 )
@@ -58,137 +73,16 @@ JIT_AUTO_ELEMENTS: int = 200
 """With jit="auto", compile the element Functions from this many collocation elements on:
 measured break-even of the 1.3-1.9 s compile against the evaluation time saved lies
 between 100 and 200 elements (benchmark problem, 2 cores)."""
-INTERRUPTED_HINT: str = "stopped by Ctrl-C or SIGTERM: the last iterate is saved, it is not a solution"
-FAILURE_HINTS: Mapping[str, str] = MappingProxyType(
-    {
-        "Infeasible_Problem_Detected": (
-            "delta, eps or Hmax may be too tight for this horizon; try a larger eps or T, "
-            "a smaller delta or a larger Hmax"
-        ),
-        "Maximum_Iterations_Exceeded": (
-            "Ipopt hit its iteration limit; raise --max-iter, or warm-start with --init explicit or cascade"
-        ),
-        "Maximum_WallTime_Exceeded": "Ipopt hit its wall-time limit; raise --max-wall-time or use a smaller N",
-        "Maximum_CpuTime_Exceeded": "Ipopt hit its CPU-time limit; raise it or use a smaller N",
-        "Restoration_Failed": (
-            "Ipopt could not get back to a feasible point from this iterate; try another --init, "
-            "a coarser N first, or a looser delta, eps or Hmax"
-        ),
-        "Invalid_Number_Detected": (
-            "a NaN or inf appeared in the objective or constraints; check the parameters' scales, "
-            "the path (finite, written with CasADi operations) and the initial guess"
-        ),
-        "Diverging_Iterates": "the iterates grew without bound; bound the field with --hmax or start from --init explicit",
-        "Search_Direction_Becomes_Too_Small": (
-            "Ipopt stalled before its tolerance; the last iterate may be nearly optimal, try --init cascade or another N"
-        ),
-        "Error_In_Step_Computation": (
-            "the linearised KKT system was singular; try another --init, a positive delta or a different N"
-        ),
-        "Not_Enough_Degrees_Of_Freedom": (
-            "more equality constraints than unknowns; use a larger N or drop rest_at_end/exact tracking"
-        ),
-        "User_Requested_Stop": "the iteration callback asked Ipopt to stop",
-        "Feasible_Point_Found": "Ipopt stopped at a feasible point that is not proven optimal",
-    }
-)
-"""One sentence per Ipopt failure status: what it usually means here and what to try."""
-GENERIC_HINT: str = "Ipopt did not converge; try another --init, a different N or looser tolerances"
-"""Hint for an Ipopt failure status missing from FAILURE_HINTS."""
-FIELD_BOUND_STATUSES: frozenset[str] = frozenset(
-    {"Infeasible_Problem_Detected", "Restoration_Failed", "Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small"}
-)
-"""Failures for which, when |H| ≤ Hmax is imposed, the hint measures the field the problem needs."""
-NO_FALLBACK_STATUSES: frozenset[str] = frozenset({"Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded"})
+NO_FALLBACK_STATUSES: frozenset[str] = frozenset({"Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded", BUDGET_STATUS})
 """Failures after which no other start is tried: the time budget the user gave is spent."""
-HINT_LINEAR_INTERVALS: int = 50
-"""Field intervals of the linearised least-bound estimate in the point-mode hint (the
-controllability study's point-to-point grid, scenarios/controllability.py)."""
-
-
-# ---- outcome, hints --------------------------------------------------------------------
-def failure_hint(status: str) -> str:
-    """The hint for an Ipopt return status ("" for the accepted ones)."""
-    if status in ACCEPTED_STATUSES:
-        return ""
-    if status == INTERRUPTED_STATUS:
-        return INTERRUPTED_HINT
-    return FAILURE_HINTS.get(status, GENERIC_HINT)
-
-
-@dataclass(frozen=True)
-class Outcome:
-    """What the solver decides from Ipopt's return status, once.
-
-    Attributes:
-        return_status: Ipopt's status.
-        status: the Solution's status (Ipopt's, or "interrupted").
-        success: an accepted status of a run that was not interrupted.
-        interrupted: stopped by Ctrl-C or SIGTERM.
-        hint: :func:`failure_hint` of ``status`` ("" on success).
-    """
-
-    return_status: str
-    status: str
-    success: bool
-    interrupted: bool
-    hint: str
-
-
-def ipopt_outcome(return_status: str, interrupted: bool = False) -> Outcome:
-    """The :class:`Outcome` of Ipopt's ``return_status``."""
-    status = INTERRUPTED_STATUS if interrupted else return_status
-    return Outcome(
-        return_status=return_status,
-        status=status,
-        success=(not interrupted) and return_status in ACCEPTED_STATUSES,
-        interrupted=bool(interrupted),
-        hint=failure_hint(status),
-    )
-
-
-def field_bound_hint(problem: Problem, explicit: Solution | None = None) -> str:
-    """A number to act on when a problem with |H| ≤ Hmax fails ("" without a bound).
-
-    With a path: the largest field exact tracking needs (the explicit method, ``explicit``
-    or computed now); exact tracking lies in every tube, so a bound above it is feasible up
-    to the piecewise-constant discretisation. In point mode from rest at the origin: the
-    least bound for which the linearised swimmer reaches the target (a convex problem,
-    ``ocp.linear.min_peak_field_mT``; valid while the target is small, below ~0.3 μm).
-    """
-    if problem.hmax_mT is None:
-        return ""
-    hmax = problem.hmax_mT
-    if problem.path is not None:
-        try:
-            ex = explicit if explicit is not None else explicit_guess(problem)
-        except ValueError:  # a start the explicit method cannot take (off the path)
-            return ""
-        need = ex.max_field_mT
-        if ex.status != "completed":
-            t_tau = ex.t[-1] / problem.params.scales.time_s
-            return (f"exact tracking of this path stops ({ex.status}) at t = {ex.t[-1]:.4g} s ({t_tau:.3g} tau) with "
-                    f"max|H| = {need:.4g} mT, so it gives no feasible bound; Hmax = {hmax:.4g} mT")
-        if need > hmax:
-            return (f"exact tracking of this path needs max|H| = {need:.4g} mT (explicit method), above Hmax = "
-                    f"{hmax:.4g} mT: with --hmax {math.ceil(need)} the problem has a feasible point")
-        return (f"exact tracking needs only max|H| = {need:.4g} mT, within Hmax = {hmax:.4g} mT: the field bound is "
-                "not the cause; look at delta, eps or the horizon")
-    z0 = problem.initial_state
-    at_rest = np.allclose(z0, problem.params.rest_state(0.0, 0.0, 0.0))
-    if problem.mode != "point" or not at_rest:
-        return ""
-    from ocp import linear
-
-    try:
-        need = linear.min_peak_field_mT(problem.model, problem.target_um, problem.T_s, HINT_LINEAR_INTERVALS)
-    except (ValueError, RuntimeError):
-        return ""
-    side = "above" if need > hmax else "within"
-    return (f"the linearised swimmer needs max|H| >= {need:.4g} mT to reach the target in T (least bound, "
-            f"convex problem), {side} Hmax = {hmax:.4g} mT")
-
-
+FAIL_FAST: FailFast = FailFast()
+"""The rule that abandons a start for the next one (every start but the last)."""
+DIAGNOSED_STATUSES: frozenset[str] = frozenset(
+    {"Infeasible_Problem_Detected", "Restoration_Failed", "Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small",
+     "Maximum_WallTime_Exceeded", BUDGET_STATUS, ABANDONED_STATUS}
+)
+"""Failures after which ``solve(..., diagnose=True)`` solves loosened problems on a coarse grid
+to say what to change (:func:`ocp.diagnosis.relaxations`)."""
 def _check_ipopt_options(ipopt: Any) -> None:
     """ValueError naming the field and value of an IpoptOptions field of the wrong kind
     (the value ranges are Ipopt's to check: see :func:`_build_solver`)."""
@@ -241,101 +135,6 @@ def _print_progress(info: dict[str, float]) -> None:
     )
 
 
-# ---- initial guesses --------------------------------------------------------------------
-def rest_guess(tr: Transcription) -> np.ndarray:
-    """Every state at Z0, every field zero (a decision vector of ``tr``)."""
-    lay = tr.layout
-    z0 = tr.problem.initial_state_nd
-    return lay.pack(np.tile(z0, (lay.K, 1)), np.tile(z0, (lay.Ne * lay.d, 1)), np.zeros((lay.N, 2)))
-
-
-def _solution_fields_at(sol: Solution, t_s: np.ndarray) -> np.ndarray:
-    """Body-frame field (mT) of ``sol`` at times t_s (step or linear, as its control says)."""
-    if sol.control == "piecewise_constant":
-        k = np.clip(np.searchsorted(sol.t, t_s, side="right") - 1, 0, len(sol.t) - 1)
-        return sol.H[k]
-    return np.column_stack([np.interp(t_s, sol.t, sol.H[:, i]) for i in range(2)])
-
-
-def guess_from_solution(tr: Transcription, sol: Solution) -> np.ndarray:
-    """Resample ``sol`` onto the grid of ``tr`` (a decision vector).
-
-    Up to the last finite time of ``sol`` its states (collocation polynomial when it has
-    one) and fields are used; afterwards the shape and orientation are held, the tracked
-    point continues along the reference path (shifted to where ``sol`` stopped) and the
-    field is zero.
-    """
-    prob, lay = tr.problem, tr.layout
-    sc = prob.params.scales
-    finite = np.all(np.isfinite(sol.Z), axis=1) & np.all(np.isfinite(sol.H), axis=1)
-    if not np.any(finite):
-        return rest_guess(tr)
-    t_stop = float(sol.t[np.nonzero(finite)[0].max()])
-    good = sol if np.all(finite) else _truncated(sol, finite)
-
-    def states_at(t_nd: np.ndarray) -> np.ndarray:
-        t_s = t_nd * sc.time_s
-        inside = t_s <= t_stop
-        Z = np.empty((t_nd.size, lay.nx))
-        if np.any(inside):
-            Zs = good.sample(t_s[inside])
-            Zs[:, :2] /= sc.length_um
-            Z[inside] = Zs
-        if np.any(~inside):
-            last = good.sample(np.array([t_stop]))[0]
-            last[:2] /= sc.length_um
-            Z[~inside] = last
-            if prob.path is not None:
-                pr = prob.path.sample(t_s[~inside]) - prob.path.sample(np.array([t_stop]))[0]
-                Z[~inside, :2] += pr / sc.length_um
-        return Z
-
-    Xm = states_at(tr.mesh)
-    Xc = states_at(tr.t_colloc)
-    theta_guess = Xm[0, 2]
-    Xm[0] = prob.initial_state_nd
-    if prob.free_orientation:
-        Xm[0, 2] = theta_guess
-    hk = prob.T_s / tr.grid.N
-    t_mid = (np.arange(tr.grid.N) + 0.5) * hk
-    H = np.zeros((tr.grid.N, 2))
-    inside = t_mid <= t_stop
-    H[inside] = _solution_fields_at(good, t_mid[inside]) / sc.field_mT
-    lim = np.pi - prob.alpha_margin_rad
-    Xm[:, 3:] = np.clip(Xm[:, 3:], -lim, lim)
-    Xc[:, 3:] = np.clip(Xc[:, 3:], -lim, lim)
-    return lay.pack(Xm, Xc, H / tr.field_scale)
-
-
-def _truncated(sol: Solution, keep: np.ndarray) -> Solution:
-    """``sol`` restricted to its rows up to the last one where ``keep`` holds."""
-    last = int(np.nonzero(keep)[0].max()) + 1
-    return Solution(
-        method=sol.method,
-        params=sol.params,
-        t=sol.t[:last],
-        Z=sol.Z[:last],
-        H=sol.H[:last],
-        D=sol.D[:last] if len(sol.D) == len(sol.t) else sol.D,
-        status=sol.status,
-        success=sol.success,
-        control=sol.control,
-        path=sol.path,
-        T_s=sol.T_s,
-        collocation=None,
-    )
-
-
-def explicit_guess(problem: Problem) -> Solution:
-    """The explicit method's Solution for the problem's path and start."""
-    from ocp import explicit
-
-    if problem.path is None:
-        raise ValueError("init='explicit' needs a path (point mode has none)")
-    # the Problem's model: no second derivation of the swimmer for the guess
-    return explicit.track(problem.model, problem.path, problem.T_s, Z0=problem.initial_state)
-
-
 @dataclass
 class _Built:
     """One transcription with its solver, reused by every start tried on it.
@@ -356,6 +155,7 @@ class _Built:
     fatrop_options: fatrop.FatropOptions = field(default_factory=fatrop.FatropOptions)
     jit_rule: bool | str = "auto"
     warm_solvers: dict[float, ca.Function] = field(default_factory=dict)
+    deadline: float | None = None  # time.monotonic() at which the command's wall budget ends
 
     def solver_for(self, start: np.ndarray | WarmStart) -> ca.Function:
         """The nlpsol for a start: Ipopt with its warm-start options for a primal-dual
@@ -398,6 +198,7 @@ def _rebuild(built: _Built, grid: Grid, progress: Any = None) -> _Built:
     """A build of another grid with the same problem, options, solver and jit request."""
     b = _build(built.problem, grid, built.ipopt, progress, built.jit_rule, built.solver, built.fatrop_options)
     b.explicit = built.explicit
+    b.deadline = built.deadline
     return b
 
 
@@ -455,20 +256,28 @@ def initial_guess(built: _Built, init: str | Solution, duals: bool = False) -> t
     return _warm_start(tr, coarse, cascade.MU_INIT), info
 
 
-def _run_solver(built: _Built, start: np.ndarray | WarmStart, info: dict[str, Any], init_time: float) -> Solution:
+def _run_solver(built: _Built, start: np.ndarray | WarmStart, info: dict[str, Any], init_time: float,
+                fail_fast: FailFast | None = None) -> Solution:
     """One solver run from ``start``: the Solution with the status and success decided once
-    (not judged), and its multipliers (as densities, for the next warm start)."""
+    (not judged), and its multipliers (as densities, for the next warm start). A run that
+    fails keeps its least infeasible iterate when that is better than the last one
+    (``stats["iterate"]`` says which), with the constraints it violates
+    (``stats["violations"]``, :func:`ocp.diagnosis.violations`)."""
     tr = built.tr
     warm = start if isinstance(start, WarmStart) else None
     status_of = (lambda st: fatrop.status_of(st, built.fatrop_options)) if built.solver == "fatrop" else None
     run = run_nlp(built.solver_for(start), x0=start if warm is None else warm.x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg,
                   ubg=tr.ubg, lam_g0=None if warm is None else warm.lam_g0, lam_x0=None if warm is None else warm.lam_x0,
-                  callback=built.callback, status_of=status_of)
+                  callback=built.callback, status_of=status_of, fail_fast=fail_fast, deadline=built.deadline)
     st, wall, cpu = run.stats, run.wall_s, run.cpu_s
     x_opt, g_opt = run.x, run.g
     eval_keys = [k for k in st if k.startswith("t_wall_nlp_")]
     viol = float(np.max(np.concatenate([[0.0], tr.lbg - g_opt, g_opt - tr.ubg])))  # rows only, as reported since v1
-    outcome = ipopt_outcome(run.return_status, run.interrupted)
+    own = run.status in (ABANDONED_STATUS, BUDGET_STATUS)
+    outcome = ipopt_outcome(run.status if own else run.return_status, run.interrupted)
+    iterate: dict[str, Any] = {}
+    if not outcome.success and not outcome.interrupted:
+        x_opt, iterate = _kept_iterate(tr, run)
     stats: dict[str, Any] = {
         "iterations": run.iterations,
         "objective": run.f,
@@ -484,9 +293,10 @@ def _run_solver(built: _Built, start: np.ndarray | WarmStart, info: dict[str, An
         "field_scale_H0": tr.field_scale,
         "solver": built.solver,
         "jit": bool(built.jit),
-        "return_status": outcome.return_status,
+        "return_status": run.return_status,
         "interrupted": outcome.interrupted,
-        "hint": outcome.hint,
+        "hint": outcome.hint + (f" ({run.abandoned})" if run.abandoned else ""),
+        **iterate,
         **info,
     }
     sol = tr.solution_from(x_opt, stats, status=outcome.status, success=outcome.success)
@@ -496,17 +306,29 @@ def _run_solver(built: _Built, start: np.ndarray | WarmStart, info: dict[str, An
     return sol
 
 
+def _kept_iterate(tr: Transcription, run: NlpRun) -> tuple[np.ndarray, dict[str, Any]]:
+    """The iterate a failed run keeps (its least infeasible one when better than the last)
+    and what to record of it: which iterate, and the constraints it violates."""
+    x, label = run.x, "last"
+    least = run.least_infeasible
+    if least is not None and least[0] < run.max_violation:
+        x, label = least[1], f"least infeasible (iteration {least[3]}, violation {least[0]:.3g}; the last: {run.max_violation:.3g})"
+    found = violations(tr, x)
+    return x, {"iterate": label, "violations": [{**v.__dict__, "text": v.text()} for v in found],
+               "worst_violation": found[0].text() if found else ""}
+
+
 def _run_ipopt(built: _Built, x0: np.ndarray, info: dict[str, Any], init_time: float) -> Solution:
     """One Ipopt run from ``x0`` (see :func:`_run_solver`)."""
     return _run_solver(built, x0, info, init_time)
 
 
-def _attempt(built: _Built, init: str | Solution, duals: bool = False) -> Solution:
+def _attempt(built: _Built, init: str | Solution, duals: bool = False, fail_fast: FailFast | None = None) -> Solution:
     t_init = time.perf_counter()
     start, info = initial_guess(built, init, duals)
     if isinstance(start, Solution):
         return start
-    sol = _run_solver(built, start, info, time.perf_counter() - t_init)
+    sol = _run_solver(built, start, info, time.perf_counter() - t_init, fail_fast)
     if "cascade" in sol.stats:
         sol.stats["cascade"] = [*sol.stats["cascade"], cascade.level_record(sol, sol.stats["cpu_time_s"], sol.stats["wall_time_s"])]
     return sol
@@ -514,29 +336,40 @@ def _attempt(built: _Built, init: str | Solution, duals: bool = False) -> Soluti
 
 def _solve_unjudged(built: _Built, starts: list[str | Solution], duals: bool = False) -> Solution:
     """Try ``starts`` in turn until one succeeds (or a stop is requested, or a time limit is
-    hit: NO_FALLBACK_STATUSES); the winner, or the first start's failure, with every attempt
-    recorded when there was more than one."""
+    hit: NO_FALLBACK_STATUSES); every start but the last is abandoned early when its iterates
+    do not approach feasibility (:class:`ocp.nlp.FailFast`). The winner, or the first failure
+    that was not abandoned, with every attempt recorded when there was more than one."""
     attempts: list[dict[str, Any]] = []
-    first: Solution | None = None
+    failures: list[Solution] = []
     sol: Solution | None = None
-    for init in starts:
-        sol = _attempt(built, init, duals)
-        first = sol if first is None else first
+    for i, init in enumerate(starts):
+        sol = _attempt(built, init, duals, FAIL_FAST if i < len(starts) - 1 else None)
+        failures.append(sol)
         attempts.append({k: sol.stats.get(k) for k in ("init", "iterations", "wall_time_s")} | {"status": sol.status})
+        if sol.status == ABANDONED_STATUS:
+            attempts[-1]["abandoned"] = sol.stats.get("hint", "")
         if sol.success or sol.status == INTERRUPTED_STATUS or sol.status in NO_FALLBACK_STATUSES:
             break
-    assert sol is not None and first is not None
-    out = sol if (sol.success or sol.status == INTERRUPTED_STATUS) else first
+    assert sol is not None
+    kept = [f for f in failures if f.status != ABANDONED_STATUS] or failures
+    out = sol if (sol.success or sol.status in (INTERRUPTED_STATUS, BUDGET_STATUS)) else kept[0]
     if len(attempts) > 1:
         out.stats["attempts"] = attempts
         out.stats["init_requested"] = attempts[0]["init"]
     return out
 
 
-def _fallback_starts(problem: Problem, init: str | Solution) -> list[str | Solution]:
-    """``init`` first, then every other start of INIT_KINDS that applies."""
+def _fallback_starts(problem: Problem, init: str | Solution, explicit: Solution | None = None) -> list[str | Solution]:
+    """``init`` first, then every other start of INIT_KINDS that applies; but an "explicit"
+    start whose explicit method stopped early (``explicit`` given, not "completed") goes after
+    the rest start: its guess past the stop is only the path with the field off (measured on
+    rescue_line: from rest 12 iterations, from the explicit method 30, the same optimum)."""
     others = [k for k in INIT_KINDS if k != init and not (k == "explicit" and problem.path is None)]
-    return [init, *others]
+    order = [init, *others]
+    if init == "explicit" and explicit is not None and explicit.status != "completed":
+        order.remove("rest")
+        order.insert(0, "rest")
+    return order
 
 
 # ---- solve ------------------------------------------------------------------------------
@@ -555,6 +388,8 @@ def solve(
     refine: float | None = None,
     duals: bool = False,
     fatrop_options: fatrop.FatropOptions = fatrop.FatropOptions(),
+    budget_s: float | None = None,
+    diagnose: bool = False,
 ) -> Solution:
     """Transcribe, solve, judge by re-simulation; a :class:`Solution` in physical units.
 
@@ -593,6 +428,13 @@ def solve(
         duals: with ``init`` a Solution that carries multipliers, start from them too
             (a primal-dual warm start with Ipopt's warm-start options).
         fatrop_options: fatrop's options (``solver="fatrop"``).
+        budget_s: a wall budget (s) for everything this call solves (every start, cascade
+            level and refinement round together; ``ipopt.max_wall_time_s`` still limits each
+            single Ipopt run): when it runs out the run stops with status
+            "Wall_Budget_Exhausted" and its best iterate. None: no budget.
+        diagnose: after a failure (DIAGNOSED_STATUSES), solve loosened problems on a coarse
+            grid (:mod:`ocp.diagnosis`, at most DIAGNOSIS_WALL_S more) and add what solves to
+            the hint and ``stats["diagnosis"]``.
 
     The stats dict holds return_status (the solver's), interrupted, hint (one sentence, ""
     on success), iterations, objective, wall_time_s, cpu_time_s, build_time_s, nlp_eval_s
@@ -607,9 +449,33 @@ def solve(
     returned as interrupted. Bad arguments are a ValueError.
     """
     _check_solve_args(problem, grid, init, ipopt, progress, jit, explicit, solver, fatrop_options, refine, duals)
+    if budget_s is not None and not (isinstance(budget_s, (int, float)) and not isinstance(budget_s, bool)
+                                     and math.isfinite(budget_s) and budget_s > 0):
+        raise ValueError(f"budget_s must be None or a positive number of seconds, got {budget_s!r}")
+    deadline = None if budget_s is None else time.monotonic() + float(budget_s)
     with stop_on_signals():
-        return _solve_guarded(problem, grid, init, ipopt, progress, jit=jit, fallback=fallback, verdict=verdict,
-                              explicit=explicit, solver=solver, refine=refine, duals=duals, fatrop_options=fatrop_options)
+        sol = _solve_guarded(problem, grid, init, ipopt, progress, jit=jit, fallback=fallback, verdict=verdict,
+                             explicit=explicit, solver=solver, refine=refine, duals=duals, fatrop_options=fatrop_options,
+                             deadline=deadline)
+        if diagnose and not sol.success and sol.status in DIAGNOSED_STATUSES:
+            _add_diagnosis(sol, problem, grid, ipopt)
+        return sol
+
+
+def _solve_coarse(problem: Problem, grid: Grid, ipopt: IpoptOptions) -> Solution:
+    """The diagnosis's quick solve: from rest, unjudged, no fallback."""
+    return solve(problem, grid, init="rest", ipopt=ipopt, verdict=False)
+
+
+def _add_diagnosis(sol: Solution, problem: Problem, grid: Grid, ipopt: IpoptOptions) -> None:
+    """``stats["diagnosis"]`` and the hint of a failed Solution: its violations and which
+    loosened problem solves on a coarse grid."""
+    found = [Violation(**{k: (tuple(v) if k == "where_um" and v is not None else v) for k, v in d.items() if k != "text"})
+             for d in sol.stats.get("violations") or []]
+    rows = relaxations(problem, grid, _solve_coarse)
+    diag = summarise(found, rows)
+    sol.stats["diagnosis"] = diag.to_dict()
+    sol.stats["hint"] = f"{sol.stats.get('hint', '')}; {diag.text}" if sol.stats.get("hint") else diag.text
 
 
 def _check_solve_args(problem: Any, grid: Any, init: Any, ipopt: Any, progress: Any, jit: Any, explicit: Any, solver: Any,
@@ -643,21 +509,21 @@ def _check_solve_args(problem: Any, grid: Any, init: Any, ipopt: Any, progress: 
 
 def _solve_guarded(problem: Problem, grid: Grid, init: str | Solution, ipopt: IpoptOptions, progress: Any, *, jit: bool | str,
                    fallback: bool, verdict: bool, explicit: Solution | None, solver: str, refine: float | None, duals: bool,
-                   fatrop_options: fatrop.FatropOptions) -> Solution:
+                   fatrop_options: fatrop.FatropOptions, deadline: float | None) -> Solution:
     """The body of :func:`solve`, within its stop guard."""
     if isinstance(init, str) and init == INIT_AUTO:
         init = "cascade" if grid.counts is None and grid.N >= cascade.AUTO_N else "rest"
     if isinstance(init, str) and init == "cascade" and grid.counts is not None:
         raise ValueError("init='cascade' needs a uniform grid (counts=None)")
-    starts = _fallback_starts(problem, init) if fallback else [init]
+    starts = _fallback_starts(problem, init, explicit) if fallback else [init]
     last_verdict: Verdict | None = None
     if refine is None:
         built = _build(problem, grid, ipopt, progress, jit, solver, fatrop_options)
-        built.explicit = explicit
+        built.explicit, built.deadline = explicit, deadline
         sol = _solve_unjudged(built, starts, bool(duals))
     else:
         sol, last_verdict = _solve_refined(problem, grid, starts, ipopt, progress, jit, solver, fatrop_options,
-                                           float(refine), bool(duals), explicit)
+                                           float(refine), bool(duals), explicit, deadline)
     if not sol.success and sol.status != INTERRUPTED_STATUS and sol.stats.get("return_status") in FIELD_BOUND_STATUSES:
         number = field_bound_hint(problem, explicit)
         if number:
@@ -676,7 +542,7 @@ def _solve_guarded(problem: Problem, grid: Grid, init: str | Solution, ipopt: Ip
 
 def _solve_refined(problem: Problem, grid: Grid, starts: list[str | Solution], ipopt: IpoptOptions, progress: Any,
                    jit: bool | str, solver: str, fatrop_options: fatrop.FatropOptions, tol_um: float, duals: bool,
-                   explicit: Solution | None) -> tuple[Solution, Verdict | None]:
+                   explicit: Solution | None, deadline: float | None = None) -> tuple[Solution, Verdict | None]:
     """``solve(..., refine=tol_um)``: the rounds of :func:`ocp.refine.refine`, the first
     from ``starts``, each next one warm-started primal and dual from the one before, each
     checked by the verdict at ``tol_um``; the last round and its verdict (None when it was
@@ -685,7 +551,7 @@ def _solve_refined(problem: Problem, grid: Grid, starts: list[str | Solution], i
 
     def solve_round(g: Grid, prev: Solution | None) -> Solution:
         b = _build(problem, g, ipopt, progress, jit, solver, fatrop_options)
-        b.explicit = explicit
+        b.explicit, b.deadline = explicit, deadline
         return _solve_unjudged(b, starts, duals) if prev is None else _attempt(b, prev, duals=True)
 
     def check(s: Solution) -> float:
@@ -695,8 +561,37 @@ def _solve_refined(problem: Problem, grid: Grid, starts: list[str | Solution], i
 
     log = (lambda s: print(s, flush=True)) if progress is True else None
     sol = refinement.refine(grid, tol_um, problem.model, solve_round, check,
-                            stop=lambda s: s.status == INTERRUPTED_STATUS, log=log)
+                            stop=lambda s: s.status in (INTERRUPTED_STATUS, BUDGET_STATUS), log=log)
     rounds = sol.stats["refine"]["rounds"]
     sol.stats["iterations_all_rounds"] = int(sum(r.get("iterations") or 0 for r in rounds))
     judged_last = bool(rounds) and math.isfinite(rounds[-1].get("resim_error_um", math.nan))
     return sol, (verdicts[-1] if judged_last and verdicts else None)
+
+
+__all__ = [
+    # the solver
+    "DIAGNOSED_STATUSES",
+    "FAIL_FAST",
+    "INIT_AUTO",
+    "INIT_KINDS",
+    "JIT_AUTO_ELEMENTS",
+    "NO_FALLBACK_STATUSES",
+    "SOLVERS",
+    "initial_guess",
+    "solve",
+    # the names a solve's caller reads, from where they are defined
+    "ACCEPTED_STATUSES",
+    "BUDGET_STATUS",
+    "FAILURE_HINTS",
+    "GENERIC_HINT",
+    "INTERRUPTED_HINT",
+    "INTERRUPTED_STATUS",
+    "IpoptOptions",
+    "Outcome",
+    "explicit_guess",
+    "failure_hint",
+    "field_bound_hint",
+    "guess_from_solution",
+    "ipopt_outcome",
+    "rest_guess",
+]

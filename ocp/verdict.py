@@ -37,8 +37,9 @@ from typing import Any
 
 import numpy as np
 
-from models.simulate import FieldKind, Frame, SimulationResult, simulate, simulate_nd
+from models.simulate import FieldKind, Frame, SimulationResult, simulate_nd
 from models.swimmer import SwimmerModel
+from ocp.interrupts import check_stop
 
 DEFAULT_TOL_ELL: float = 1e-3
 """Default tolerance of the verdict (units ℓ), also the default of ``Problem.resim_tol_um``:
@@ -77,6 +78,11 @@ VERDICT_KINDS: tuple[str, ...] = ("plan", "gait", "move")
 """What a Verdict judges: a Solution's plan, a periodic gait, a long move."""
 RESIM_PROPAGATOR: str = "cvodes (rtol 1e-10)"
 """The propagator behind :func:`resimulate_fields` (recorded in every Verdict)."""
+RESIM_CHUNK_INTERVALS: int = 2000
+"""Field intervals re-simulated per integrator call: a long horizon is cut into such chunks
+so that a stop request is honoured within a second or two (CVODES takes ~0.5-3 ms per
+interval at RESIM_RTOL); a chunk's start is the last state of the one before, and CVODES
+restarts at every field switch anyway, so the cut changes nothing but where it restarts."""
 
 
 @dataclass(frozen=True)
@@ -224,14 +230,45 @@ def resimulate_fields_nd(model: SwimmerModel, Z0: np.ndarray, t: np.ndarray, H: 
                          kind: FieldKind = "pwc") -> SimulationResult:
     """Replay field samples ``H`` (H₀) on ``model`` from ``Z0`` (ℓ, rad) at the times ``t`` (τ):
     piecewise constant (row k on [t_k, t_{k+1})) or linear, in S1's frame or the lab frame;
-    the states at ``t`` (a failed integration is reported, not raised)."""
-    return simulate_nd(model, Z0, t, H, frame=frame, kind=kind, rtol=RESIM_RTOL, atol=RESIM_ATOL)
+    the states at ``t`` (a failed integration is reported, not raised).
+
+    Long horizons are replayed RESIM_CHUNK_INTERVALS intervals at a time, each chunk started
+    from the last state of the one before, with a stop request honoured between chunks
+    (:func:`ocp.interrupts.check_stop`)."""
+    t = np.asarray(t, dtype=float).ravel()
+    H = np.asarray(H, dtype=float)
+    K = t.size - 1
+    if K <= RESIM_CHUNK_INTERVALS:
+        return simulate_nd(model, Z0, t, H, frame=frame, kind=kind, rtol=RESIM_RTOL, atol=RESIM_ATOL)
+    Z = np.full((t.size, model.nx), np.nan)
+    z = np.asarray(Z0, dtype=float).ravel()
+    Z[0] = z
+    for a in range(0, K, RESIM_CHUNK_INTERVALS):
+        b = min(a + RESIM_CHUNK_INTERVALS, K)
+        check_stop("a re-simulation")
+        rows = H[a:b] if kind == "pwc" else H[a : b + 1]
+        part = simulate_nd(model, z, t[a : b + 1], rows, frame=frame, kind=kind, rtol=RESIM_RTOL, atol=RESIM_ATOL)
+        Z[a + 1 : b + 1] = part.Z[1:]
+        if not part.success:
+            return SimulationResult(t, Z, False, part.status, part.message, part.t_fail)
+        z = part.Z[-1]
+    return SimulationResult(t, Z, True, "completed")
 
 
 def resimulate_fields(model: SwimmerModel, Z0: np.ndarray, t_s: np.ndarray, H_mT: np.ndarray, *, frame: Frame = "body",
                       kind: FieldKind = "pwc") -> SimulationResult:
     """:func:`resimulate_fields_nd` in physical units: Z0 in μm and rad, t in s, H in mT."""
-    return simulate(model, Z0, t_s, H_mT, frame=frame, kind=kind, rtol=RESIM_RTOL, atol=RESIM_ATOL)
+    sc = model.params.scales
+    z0 = np.asarray(Z0, dtype=float).ravel().copy()
+    if z0.shape != (model.nx,):
+        raise ValueError(f"Z0 must have {model.nx} entries, got {z0.shape[0]}")
+    z0[:2] /= sc.length_um
+    t = np.asarray(t_s, dtype=float).ravel()
+    res = resimulate_fields_nd(model, z0, t / sc.time_s, np.asarray(H_mT, dtype=float) / sc.field_mT, frame=frame, kind=kind)
+    Z = res.Z.copy()
+    Z[:, :2] *= sc.length_um
+    t_fail = None if res.t_fail is None else res.t_fail * sc.time_s
+    return SimulationResult(t, Z, res.success, res.status, res.message, t_fail)
 
 
 # ---- the one open-loop growth measure ------------------------------------------------------

@@ -1,4 +1,4 @@
-"""Command line: ``python -m scenarios {list,solve,compare,controllability,readme,gaits,execute,sweep,regression}``.
+"""Command line: ``python -m scenarios {list,solve,compare,controllability,readme,gaits,execute,sweep,regression,replay}``.
 
 Exit status: 0 success (every optimal control verified); 1 a solver failed (Ipopt's status
 on one line); 2 bad input (the bad value named); 3 a plan was solved but not verified (its
@@ -21,7 +21,7 @@ from scenarios.exit_codes import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT
 DEFAULT_OUT = FsPath("results")
 OVERRIDE_KEYS: tuple[str, ...] = (
     "N", "degree", "scheme", "elements", "mode", "eps_um", "weight", "delta", "hmax_mT", "init", "max_iter",
-    "max_wall_time_s", "resim_tol_um", "refine", "solver",
+    "max_wall_time_s", "budget_s", "resim_tol_um", "refine", "solver",
 )
 """Options of ``solve`` that override a scenario's optimal-control settings."""
 
@@ -106,7 +106,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--init", choices=(*INIT_KINDS, INIT_AUTO), help="initial guess (a failed start falls back to the others; default: the scenario's, "
                         "'auto' = cascade from 400 control intervals on, else explicit)")
     s.add_argument("--max-iter", type=_positive_int, dest="max_iter", help="Ipopt iteration limit")
-    s.add_argument("--max-wall-time", type=_float, dest="max_wall_time_s", help="Ipopt wall-time limit (s)")
+    s.add_argument("--max-wall-time", type=_float, dest="max_wall_time_s", help="wall-time limit of one Ipopt run (s)")
+    s.add_argument("--budget", type=_float, dest="budget_s",
+                   help="wall budget of the whole optimal control (s): every start, cascade level and refinement round "
+                        "together; when it runs out the best iterate is saved with a diagnosis (default 900)")
     s.add_argument("--resim-tol", type=_float, dest="resim_tol_um",
                    help="verdict tolerance (um): how far the re-simulation may leave the plan (default 1e-3 l)")
     s.add_argument("--refine", action=argparse.BooleanOptionalAction, default=None,
@@ -172,6 +175,15 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--retry-failed", action="store_true", help="also run the cells recorded as failed")
     w.add_argument("--dry-run", action="store_true", help="validate and list the cells to run; run nothing")
     w.add_argument("--quiet", action="store_true", help="no progress output")
+
+    r = sub.add_parser("replay", help="re-simulate a saved trajectory CSV and report its largest deviation",
+                       description="Re-simulate any trajectory CSV the product writes (ocp, explicit, resim, longrange, gait, "
+                                   "plan) from its first row with its own field, as its first line says the field is held; "
+                                   "exit 0 within the tolerance, 3 beyond.")
+    r.add_argument("csv", type=FsPath, help="the trajectory CSV")
+    r.add_argument("--params", type=FsPath, help="a JSON file with the swimmer's params block (default: the CSV's "
+                                                 "own .json, or summary.json / library.json beside it)")
+    r.add_argument("--tol", type=_float, dest="tol_um", help="tolerance (um; default 1e-3 body lengths)")
     return p
 
 
@@ -312,6 +324,14 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return command(args)
 
 
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from ocp.replay import replay_csv
+
+    rep = replay_csv(args.csv, args.params, args.tol_um)
+    print(rep.line())
+    return EXIT_OK if rep.within else EXIT_UNVERIFIED
+
+
 def _use_file_backend() -> None:
     """Figures go to files: matplotlib's Agg backend unless MPLBACKEND says otherwise."""
     if not os.environ.get("MPLBACKEND"):
@@ -341,6 +361,7 @@ def main(argv: list[str] | None = None) -> int:
         "execute": lambda: _cmd_execute(args),
         "regression": lambda: _cmd_regression(args),
         "sweep": lambda: _cmd_sweep(args),
+        "replay": lambda: _cmd_replay(args),
     }[args.command]
     try:
         with stop_on_signals() as stop:

@@ -24,7 +24,7 @@ README's "Scenario files" section describes it for users. Example::
 
     [ocp]                         # ocp.problem.Problem fields (mode, eps_um, resim_tol_um, …),
     mode = "tube"                 # grid fields (N, degree, scheme, elements, grading),
-    eps_um = 0.5                  # plus init, max_iter, max_wall_time_s, refine, solver
+    eps_um = 0.5                  # plus init, max_iter, max_wall_time_s, budget_s, refine, solver
     N = 100
 
     [compare]
@@ -61,7 +61,12 @@ SCENARIO_LEVEL_KEYS: frozenset[str] = frozenset({"params", "path", "T_s", "theta
 PROBLEM_KEYS: frozenset[str] = frozenset({f.name for f in fields(Problem) if f.init} - SCENARIO_LEVEL_KEYS)
 """Problem fields an [ocp] table (or the command line) may set."""
 GRID_KEYS: frozenset[str] = frozenset({f.name for f in fields(Grid)})
-RUN_KEYS: frozenset[str] = frozenset({"init", "max_iter", "max_wall_time_s", "refine", "solver"})
+RUN_KEYS: frozenset[str] = frozenset({"init", "max_iter", "max_wall_time_s", "budget_s", "refine", "solver"})
+DEFAULT_BUDGET_S: float = 900.0
+"""Wall budget (s) of a scenario's optimal control, every start, cascade level and mesh
+refinement round together (``--budget``): 15 minutes, generous for every committed scenario
+(the slowest, circle, took 79-190 s wall on a loaded machine), so that a problem that cannot
+be solved ends with a diagnosis in bounded time instead of running for tens of minutes."""
 TOP_KEYS: frozenset[str] = frozenset(
     {"description", "T_s", "theta0_rad", "Z0", "swimmer", "path", "explicit", "ocp", "compare", "regression"}
 )
@@ -84,6 +89,7 @@ class OcpSettings:
     init: str = INIT_AUTO
     max_iter: int = IpoptOptions().max_iter
     max_wall_time_s: float = IpoptOptions().max_wall_time_s
+    budget_s: float = DEFAULT_BUDGET_S
     refine: bool = True
     solver: str = "ipopt"
 
@@ -125,7 +131,10 @@ class OcpSettings:
         wall = out.max_wall_time_s
         if isinstance(wall, bool) or not isinstance(wall, (int, float)) or not (math.isfinite(wall) and wall > 0):
             raise ScenarioError(f"max_wall_time_s must be a positive number of seconds, got {wall!r}")
-        return replace(out, problem=problem, max_wall_time_s=float(wall))
+        budget = out.budget_s
+        if isinstance(budget, bool) or not isinstance(budget, (int, float)) or not (math.isfinite(budget) and budget > 0):
+            raise ScenarioError(f"budget_s must be a positive number of seconds, got {budget!r}")
+        return replace(out, problem=problem, max_wall_time_s=float(wall), budget_s=float(budget))
 
 
 @dataclass(frozen=True)
@@ -183,6 +192,7 @@ class Scenario:
                 "init": self.ocp.init,
                 "max_iter": self.ocp.max_iter,
                 "max_wall_time_s": self.ocp.max_wall_time_s,
+                "budget_s": self.ocp.budget_s,
                 "refine": self.ocp.refine,
                 "solver": self.ocp.solver,
             },

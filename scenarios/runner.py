@@ -208,7 +208,7 @@ def _optimal_control(sc: Scenario, problem: Any, settings: OcpSettings, ex: Solu
     )
     refine_um = problem.resim_tolerance_um if settings.refine else None
     oc = solve(problem, g, init=settings.start(), ipopt=sc.ipopt(settings), progress=progress, fallback=True, explicit=ex,
-               refine=refine_um, solver=settings.solver)
+               refine=refine_um, solver=settings.solver, budget_s=settings.budget_s, diagnose=True)
     if oc.status == INTERRUPTED_STATUS:
         return oc
     won = oc.stats.get("init")

@@ -277,6 +277,7 @@ def test_library_saves_and_loads_back(tmp_path, straight: Gait, turning: Gait, o
         _, Z = b.simulate_cycles(1)
         assert np.hypot(Z[-1, 0] - b.g[0], Z[-1, 1] - b.g[1]) <= ROTATION_TOL_UM
     with open(tmp_path / "straight.csv") as fh:
+        assert fh.readline().startswith("# field held per row: Hx,Hy (lab frame)")  # the start frame's field, held
         assert fh.readline().strip() == "t,x,y,theta,alpha1,alpha2,H_par,H_perp,Hx,Hy"
 
 

@@ -24,6 +24,8 @@ from dataclasses import replace
 from pathlib import Path as FsPath
 
 import numpy as np
+
+from ocp.solution import read_csv_table
 import pytest
 
 from models.simulate import simulate, simulate_nd
@@ -272,9 +274,9 @@ def test_short_move_end_to_end(short_run, short):
     lr = summary["methods"]["longrange"]
     assert lr["status"] == "followed" and lr["verified"]
     assert summary["methods"]["explicit"]["status"] != "completed"  # exact tracking stops early, on record
-    data = np.loadtxt(folder / "longrange.csv", delimiter=",", skiprows=1)
-    header = (folder / "longrange.csv").read_text().splitlines()[0]
-    assert header == "t,x,y,theta,alpha1,alpha2,H_par,H_perp,Hx,Hy"
+    convention, names, data = read_csv_table(folder / "longrange.csv")
+    assert ",".join(names) == "t,x,y,theta,alpha1,alpha2,H_par,H_perp,Hx,Hy"
+    assert convention.startswith("# field held per row: Hx,Hy (lab frame)")
     path, T, eps = short.base.path, short.base.T_s, short.settings.eps_um
     d = _brute_distance(path, T, data[:, 1:3])
     # brute-force sampling is coarser than the curve's polyline by at most half a sample

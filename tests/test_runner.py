@@ -13,7 +13,7 @@ from pathlib import Path as FsPath
 import numpy as np
 import pytest
 
-from ocp.solution import Solution
+from ocp.solution import Solution, read_csv_table
 from scenarios.registry import get
 from ocp.solver import ACCEPTED_STATUSES
 from scenarios.runner import solve_scenario
@@ -62,9 +62,9 @@ def test_csv_columns_and_units(line_run) -> None:
     sc, out, res = line_run
     for stem in ("explicit", "ocp"):
         text = (out / sc.name / f"{stem}.csv").read_text()
-        assert text.splitlines()[0] == CSV_COLUMNS
+        assert text.splitlines()[0].startswith("# field ") and text.splitlines()[1] == CSV_COLUMNS
         sol = Solution.load(out / sc.name / stem)
-        data = np.loadtxt(out / sc.name / f"{stem}.csv", delimiter=",", skiprows=1)
+        _, _, data = read_csv_table(out / sc.name / f"{stem}.csv")
         assert data[-1, 0] == pytest.approx(sc.T_s, rel=1e-9)  # t in s
         # x, y in μm: the tracked point stays within a few μm of the 5 μm line
         assert np.max(np.abs(data[:, 1:3])) < 10.0
@@ -88,7 +88,7 @@ def test_rerun_replaces_folder_whole(line_run, tmp_path: FsPath) -> None:
 def test_saved_resimulation_agrees_with_the_summary(line_run) -> None:
     sc, out, res = line_run
     folder = out / sc.name
-    assert (folder / "ocp_resim.csv").read_text().splitlines()[0] == CSV_COLUMNS
+    assert (folder / "ocp_resim.csv").read_text().splitlines()[1] == CSV_COLUMNS  # after the convention line
     plan = Solution.load(folder / "ocp")
     rs = Solution.load(folder / "ocp_resim")
     assert plan.resim is not None and plan.verified and plan.verdict == "verified"

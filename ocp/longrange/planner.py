@@ -264,6 +264,7 @@ def _solution(model: SwimmerModel, t_s: np.ndarray, Z: np.ndarray, H_lab_mT: np.
         verified=chk.followed,
         verdict="verified" if chk.followed else f"unverified: {chk.reason}",
         stats=stats,
+        field_frame="lab",
     )
 
 
