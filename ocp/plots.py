@@ -9,6 +9,8 @@ in μm, times in s, fields in mT, D in units of D₀ (see :mod:`models.units`).
   (paper, Figs. 6, 8, 10).
 * :func:`D_map`: D(α₁, α₂) over (−π, π)² with its zero at the origin (paper, Fig. 3).
 * :func:`animate`: a GIF of the swimmer moving along the path.
+* :func:`write_gif`: any figure as a looping GIF, each frame drawn once (the writer of
+  :func:`animate`, for other animations too).
 
 The reference path and horizon are the Solution's own (``sol.path``, ``sol.horizon_s``);
 the swimmer's geometry is ``models.swimmer.joint_positions``. Where a Solution carries
@@ -20,13 +22,15 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from typing import Any, Sequence
-
 
 import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib.artist import Artist
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from PIL import Image
 
 from models.params import SwimmerParams
 from models.swimmer import build_model, joint_positions
@@ -57,6 +61,18 @@ RESIM_COLOUR: str = "tab:red"
 """The re-simulated trajectory."""
 RESIM_ZORDER: int = 6
 """Draw the re-simulation above the path."""
+MS_PER_S: float = 1e3
+"""Milliseconds per second (a GIF's frame duration is in whole ms)."""
+GIF_LOOP_FOREVER: int = 0
+"""Pillow's ``loop`` value of a GIF that repeats forever (what matplotlib's PillowWriter writes)."""
+GIF_COLOURS: int = 256
+"""Colours of a GIF frame's palette (the most the format holds)."""
+GIF_QUANTIZE: Image.Quantize = Image.Quantize.FASTOCTREE
+"""Pillow's palette method for an opaque frame: the fast octree takes ~1 ms a frame of the demo's
+400 × 320 GIF where Pillow's default (median cut) takes ~13 ms, and on these line drawings on
+white the two look the same."""
+OPAQUE_ALPHA: int = 255
+"""The alpha byte of an opaque pixel: a frame whose least alpha is this goes to the GIF as RGB."""
 
 
 def verdict_note(sol: Any) -> str:
@@ -260,6 +276,85 @@ def D_map(
     return fig
 
 
+def _positive_int(name: str, value: Any) -> int:
+    """``value`` as an int, or a ValueError naming it unless it is a positive integer."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _frame_image(canvas: FigureCanvasAgg) -> Image.Image:
+    """The canvas's last drawing as a Pillow image of its own (the canvas's buffer is reused by
+    the next draw): an opaque frame as a palette image (GIF_QUANTIZE, GIF_COLOURS), a frame
+    with transparency as RGBA for Pillow to convert, as matplotlib's PillowWriter hands it."""
+    rgba = np.asarray(canvas.buffer_rgba())
+    im = Image.frombuffer("RGBA", (rgba.shape[1], rgba.shape[0]), rgba.tobytes(), "raw", "RGBA", 0, 1)
+    if im.getextrema()[3][0] < OPAQUE_ALPHA:
+        return im
+    return im.convert("RGB").quantize(GIF_COLOURS, method=GIF_QUANTIZE)
+
+
+def _blit(canvas: FigureCanvasAgg, background: Any, artists: Sequence[Artist]) -> None:
+    """The background restored and ``artists`` drawn over it in matplotlib's order (zorder,
+    then the order given), as a full draw would stack them."""
+    canvas.restore_region(background)
+    renderer = canvas.get_renderer()
+    for artist in sorted(artists, key=lambda a: a.get_zorder()):
+        artist.draw(renderer)
+
+
+def _changed_artists(update: Callable[[int], Any], k: int) -> list[Artist]:
+    """``update(k)``'s artists (blitting needs them), or a ValueError saying so."""
+    returned = update(k)
+    artists = [] if returned is None else list(returned)
+    if not artists or not all(isinstance(a, Artist) for a in artists):
+        raise ValueError(f"with blit=True, update({k}) must return the artists it changed, got {returned!r}")
+    return artists
+
+
+def write_gif(fig: Figure, update: Callable[[int], Any], n_frames: int, path_gif: str | os.PathLike, fps: int, dpi: int,
+              blit: bool = False) -> None:
+    """Write ``n_frames`` frames of ``fig`` as a GIF that loops forever, each frame drawn once.
+
+    ``update(k)`` sets the figure's artists for frame k (k = 0 … n_frames − 1). Without
+    ``blit`` the whole figure is then drawn once per frame. With ``blit``, ``update(k)``
+    returns the artists it changed (or created): everything else (axes, ticks, labels) is
+    drawn once for all frames, after ``update(0)`` with those artists left out, and each
+    frame draws only its artists over that background. The frames are drawn by Agg at
+    ``dpi`` (pixels per inch: the GIF is the figure's size in inches × dpi) and written by
+    Pillow with a frame duration of 1000/fps ms (whole ms), as matplotlib's PillowWriter
+    does, without its second draw of each frame. The figure's own dpi is restored afterwards,
+    and the last frame's artists are left as ordinary (not animated) artists.
+    """
+    n_frames, fps, dpi = _positive_int("n_frames", n_frames), _positive_int("fps", fps), _positive_int("dpi", dpi)
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    dpi_before = fig.dpi
+    frames: list[Image.Image] = []
+    artists: list[Artist] = []
+    try:
+        fig.set_dpi(dpi)
+        background = None
+        for k in range(n_frames):
+            if not blit:
+                update(k)
+                canvas.draw()
+            else:
+                artists = _changed_artists(update, k)
+                for artist in artists:
+                    artist.set_animated(True)
+                if background is None:
+                    canvas.draw()
+                    background = canvas.copy_from_bbox(fig.bbox)
+                _blit(canvas, background, artists)
+            frames.append(_frame_image(canvas))
+    finally:
+        fig.set_dpi(dpi_before)
+        for artist in artists:
+            artist.set_animated(False)
+    frames[0].save(os.fspath(path_gif), format="GIF", save_all=True, append_images=frames[1:],
+                   duration=int(MS_PER_S / fps), loop=GIF_LOOP_FOREVER)
+
+
 def animate(
     sol: Any,
     path_gif: str | os.PathLike,
@@ -267,14 +362,14 @@ def animate(
     fps: int = 15,
     dpi: int = 80,
 ) -> Figure:
-    """Write a GIF of the swimmer moving along its path (matplotlib's PillowWriter).
+    """Write a GIF of the swimmer moving along its path (:func:`write_gif`: each frame drawn once).
 
     Each frame shows the reference done (solid) and to come (dotted) and the swimmer
-    at that time. Returns the Figure used for the frames.
+    at that time. The axes (limits, labels, ticks) are set once; each frame replaces only
+    the lines and the title. Returns the Figure used for the frames.
     """
     for name, value in (("n_frames", n_frames), ("fps", fps), ("dpi", dpi)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        _positive_int(name, value)
     fig, ax = plt.subplots(figsize=(5.0, 4.0))
     path = sol.path
     # fixed limits: everything that will be drawn
@@ -289,23 +384,23 @@ def animate(
     pad = 0.05 * float(np.max(hi - lo)) + 1e-9
     times = np.linspace(float(sol.t[0]), float(sol.t[-1]), int(n_frames))
     Zs = sol.sample(times)
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (μm)")
+    ax.set_ylabel("y (μm)")
 
-    def frame(k: int) -> list:
-        ax.clear()
+    def frame(k: int) -> list[Artist]:
+        for line in list(ax.lines):
+            line.remove()
         _draw_reference(ax, sol, float(times[k]), path)
         _draw_resim(ax, sol, float(times[k]))
         _draw_swimmer(ax, sol.params, Zs[k])
-        ax.set_xlim(lo[0] - pad, hi[0] + pad)
-        ax.set_ylim(lo[1] - pad, hi[1] + pad)
-        ax.set_aspect("equal")
-        ax.set_xlabel("x (μm)")
-        ax.set_ylabel("y (μm)")
-        ax.set_title(f"t = {times[k]:.3e} s" + (f"\n{note}" if note else ""), fontsize=9)
-        return []
+        title = ax.set_title(f"t = {times[k]:.3e} s" + (f"\n{note}" if note else ""), fontsize=9)
+        return [*ax.lines, title]
 
-    anim = FuncAnimation(fig, frame, frames=int(n_frames), blit=False)
-    anim.save(os.fspath(path_gif), writer=PillowWriter(fps=int(fps)), dpi=int(dpi))
+    write_gif(fig, frame, int(n_frames), path_gif, int(fps), int(dpi), blit=True)
     return fig
 
 
-__all__ = ["snapshots", "timeseries", "D_map", "animate", "verdict_note"]
+__all__ = ["snapshots", "timeseries", "D_map", "animate", "write_gif", "verdict_note"]
