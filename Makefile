@@ -45,7 +45,6 @@ results: $(STAMP)
 regression-update: $(STAMP)
 	$(PY) -m scenarios regression --update
 
+# every default section of benchmarks/registry.py (python -m benchmarks --list), each into its results/benchmark*.json
 bench: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m benchmarks
-	MPLBACKEND=Agg $(PY) -m benchmarks --longrange
-	MPLBACKEND=Agg $(PY) -m benchmarks execution

@@ -1,6 +1,7 @@
 """Benchmarks of executing plans: TVLQR gains, one executed run, the 100-draw study.
 
-``python -m benchmarks.execution`` (or ``python -m benchmarks execution``) measures
+The section ``execution`` of ``python -m benchmarks`` (``python -m benchmarks execution
+[--study] [--draws N] [--workers N]``; ``python -m benchmarks.execution`` is the same) measures
 
 * the TVLQR gains (linearisation, discretisation, Riccati) along the benchmark problem's
   optimum at N = 100 (:mod:`benchmarks.problem`, solved here from rest), one measurement
@@ -15,15 +16,15 @@
 
 Times are best-of-``repeats`` CPU (``time.process_time``) and wall; on a shared machine the
 CPU figures are the ones to compare. ``--quick`` runs tiny sizes (seconds; timings
-meaningless). Results go to ``results/benchmark_execution.json`` (full runs only, or --out).
+meaningless). Results go to ``results/benchmark_execution.json`` (full runs only, or --out;
+:mod:`benchmarks.registry`).
 """
 
 from __future__ import annotations
 
 import argparse
+import concurrent.futures as cf
 import json
-import os
-import platform
 import sys
 import tempfile
 import time
@@ -32,12 +33,11 @@ from dataclasses import replace
 from pathlib import Path as FsPath
 from typing import Any
 
-import casadi as ca
-
+from benchmarks import core
+from benchmarks.core import Log, best_of
 from benchmarks.problem import BENCHMARK
 from ocp.execution import ExecutionSettings, execute
 from ocp.feedback import MpcController, OpenLoopController, TvlqrController, default_hmax_mT, lab_jacobians, tvlqr
-from ocp.files import atomic_write_text, to_json
 from ocp.solver import solve
 from scenarios.execute import (
     DEFAULT_PER_INTERVAL,
@@ -50,8 +50,6 @@ from scenarios.execute import (
     tube_radius_um,
 )
 
-DEFAULT_OUT: str = "results/benchmark_execution.json"
-"""Where a full run writes its figures."""
 TARGET_GAINS_S: float = 0.050
 """Target: TVLQR gains at N = 100 in at most this time (s)."""
 TARGET_RUN_S: float = 2.0
@@ -62,19 +60,23 @@ REPEATS: int = 5
 """Repetitions of the short measurements (best of)."""
 N_GAINS: int = 100
 """Control intervals of the gains benchmark."""
+QUICK_N_GAINS: int = 10
+"""Control intervals of the gains benchmark in a quick run."""
+RUN_REPEATS: int = 3
+"""Repetitions of one executed run (best of; one in a quick run)."""
+STUDY_DRAWS: int = 100
+"""Draws per scenario and method of the study (its target is stated for 100)."""
+STUDY_WORKERS: int = 2
+"""Workers of the study (one per core of the 2-core machine)."""
+QUICK_STUDY_DRAWS: int = 2
+"""Draws of a quick study (one scenario)."""
+RUN_SCENARIO: str = "circle"
+"""The scenario of the one executed run."""
+RESULTS: str = "results"
+"""Where the last study recorded its timings (``results/execution/*/summary.json``)."""
 
 
-def _best(fn: Callable[[], Any], repeats: int) -> tuple[float, float, Any]:
-    """(best CPU s, best wall s, last result) of ``repeats`` calls."""
-    cpu, wall, out = float("inf"), float("inf"), None
-    for _ in range(repeats):
-        c0, w0 = time.process_time(), time.perf_counter()
-        out = fn()
-        cpu, wall = min(cpu, time.process_time() - c0), min(wall, time.perf_counter() - w0)
-    return cpu, wall, out
-
-
-def bench_gains(N: int, repeats: int, log: Callable[[str], Any]) -> list[dict[str, Any]]:
+def bench_gains(N: int, repeats: int, log: Log) -> list[dict[str, Any]]:
     """TVLQR gains along the benchmark problem's optimum (N intervals)."""
     problem = BENCHMARK.problem()
     plan = solve(problem, BENCHMARK.grid(N, elements=None))
@@ -83,13 +85,13 @@ def bench_gains(N: int, repeats: int, log: Callable[[str], Any]) -> list[dict[st
     rows = []
     for per in (1, 4):
         for label, kw in (("jacobian Function built", {}), ("jacobian Function reused", {"jacobians": jac})):
-            cpu, wall, law = _best(lambda: tvlqr(plan, model=model, per_interval=per, eps_um=0.5, **kw), repeats)
+            law, wall, cpu = best_of(lambda: tvlqr(plan, model=model, per_interval=per, eps_um=0.5, **kw), repeats)
             rows.append({"N": N, "per_interval": per, "intervals": law.grid.n, "case": label, "cpu_s": cpu, "wall_s": wall})
             log(f"  gains N={N} x{per} ({law.grid.n} intervals, {label}): cpu {1e3 * cpu:.1f} ms, wall {1e3 * wall:.1f} ms")
     return rows
 
 
-def bench_run(name: str, repeats: int, log: Callable[[str], Any], per_interval: int = DEFAULT_PER_INTERVAL) -> list[dict[str, Any]]:
+def bench_run(name: str, repeats: int, log: Log, per_interval: int = DEFAULT_PER_INTERVAL) -> list[dict[str, Any]]:
     """One executed run of the scenario's plan per method (study settings, seed 0)."""
     sc = scenario(name)
     pb = sc.problem()
@@ -104,7 +106,7 @@ def bench_run(name: str, repeats: int, log: Callable[[str], Any], per_interval: 
         "tvlqr": lambda: TvlqrController(law),
     }
     for method, make in makers.items():
-        cpu, wall, ex = _best(lambda: execute(law.grid, plan.params, make(), st, 0), repeats)
+        ex, wall, cpu = best_of(lambda: execute(law.grid, plan.params, make(), st, 0), repeats)
         rows.append({"scenario": name, "method": method, "cpu_s": cpu, "wall_s": wall, "steps": int(len(ex.t_s) - 1), "intervals": law.grid.n})
         log(f"  one run {name} {method}: cpu {cpu:.2f} s, wall {wall:.2f} s ({law.grid.n} measurements, {len(ex.t_s) - 1} steps)")
     settings = StudySettings(per_interval=per_interval)
@@ -121,10 +123,8 @@ def bench_run(name: str, repeats: int, log: Callable[[str], Any], per_interval: 
     return rows
 
 
-def bench_study(names: Sequence[str], draws: int, workers: int, log: Callable[[str], Any]) -> list[dict[str, Any]]:
+def bench_study(names: Sequence[str], draws: int, workers: int, log: Log) -> list[dict[str, Any]]:
     """The study per scenario and method, into a temporary folder."""
-    import concurrent.futures as cf
-
     settings = StudySettings(draws=draws, workers=workers)
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_execution_") as tmp, cf.ProcessPoolExecutor(max_workers=workers) as pool:
@@ -136,7 +136,7 @@ def bench_study(names: Sequence[str], draws: int, workers: int, log: Callable[[s
     return rows
 
 
-def recorded_study(root: FsPath, log: Callable[[str], Any]) -> list[dict[str, Any]]:
+def recorded_study(root: FsPath, log: Log) -> list[dict[str, Any]]:
     """The study timings recorded by the last ``python -m scenarios execute`` under root."""
     rows = []
     base = root / "execution"
@@ -163,47 +163,45 @@ def check_targets(data: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command line (see the module docstring)."""
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.execution", description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="tiny sizes (seconds; timings meaningless)")
-    ap.add_argument("--study", action="store_true", help="run the 100-draw study per scenario and method (long)")
-    ap.add_argument("--draws", type=int, default=100, help="draws of --study (default 100)")
-    ap.add_argument("--workers", type=int, default=2, help="workers of --study (default 2)")
-    ap.add_argument("--out", default=None, help=f"JSON output (default {DEFAULT_OUT}; --quick writes nothing unless given)")
-    args = ap.parse_args(argv)
-    if args.draws < 1 or args.workers < 1:
-        ap.error("--draws and --workers must be positive")
-    log = lambda s: print(s, flush=True)  # noqa: E731
-    repeats = 1 if args.quick else REPEATS
-    data: dict[str, Any] = {
-        "meta": {
-            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-            "quick": args.quick,
-            "casadi": ca.__version__,
-            "python": platform.python_version(),
-            "cpu_count": os.cpu_count(),
-            "loadavg_start": [round(v, 2) for v in os.getloadavg()],
-        }
-    }
+def _positive(name: str, value: Any) -> int:
+    """``value`` as a positive int, or a ValueError naming it."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return value
+
+
+def run(quick: bool = False, log: Log = core.log, study: bool = False, draws: int = STUDY_DRAWS, workers: int = STUDY_WORKERS) -> dict[str, Any]:
+    """The gains, one executed run and the study (``study``: measured now, ``draws`` per
+    scenario and method on ``workers``; else the figures the last study recorded); the targets."""
+    draws, workers = _positive("draws", draws), _positive("workers", workers)
+    repeats = 1 if quick else REPEATS
+    data: dict[str, Any] = {"meta": core.machine_meta(quick)}
     log("TVLQR gains along the benchmark optimum")
-    data["gains"] = bench_gains(10 if args.quick else N_GAINS, repeats, log)
-    log("one executed run (circle, study settings)")
-    data["run"] = bench_run("circle", 1 if args.quick else 3, log)
-    if args.study:
+    data["gains"] = bench_gains(QUICK_N_GAINS if quick else N_GAINS, repeats, log)
+    log(f"one executed run ({RUN_SCENARIO}, study settings)")
+    data["run"] = bench_run(RUN_SCENARIO, 1 if quick else RUN_REPEATS, log)
+    if study:
         log("the study per scenario and method")
-        data["study"] = bench_study(STUDY_SCENARIOS[:1] if args.quick else STUDY_SCENARIOS, 2 if args.quick else args.draws, args.workers, log)
+        data["study"] = bench_study(STUDY_SCENARIOS[:1] if quick else STUDY_SCENARIOS, QUICK_STUDY_DRAWS if quick else draws, workers, log)
     else:
-        data["study"] = recorded_study(FsPath("results"), log)
+        data["study"] = recorded_study(FsPath(RESULTS), log)
     data["targets"] = check_targets(data)
-    data["meta"]["loadavg_end"] = [round(v, 2) for v in os.getloadavg()]
+    data["meta"]["loadavg_end"] = core.loadavg()
     log(f"targets: {data['targets']}")
-    out = args.out if args.out is not None else (None if args.quick else DEFAULT_OUT)
-    if out is not None:
-        atomic_write_text(FsPath(out), to_json(data))
-        log(f"wrote {out}")
-    return 0
+    return data
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+def add_options(ap: argparse.ArgumentParser) -> None:
+    """The section's own options (``python -m benchmarks execution --help``)."""
+    ap.add_argument("--study", action="store_true", help="run the 100-draw study per scenario and method (long)")
+    ap.add_argument("--draws", type=int, help=f"draws of --study (default {STUDY_DRAWS})")
+    ap.add_argument("--workers", type=int, help=f"workers of --study (default {STUDY_WORKERS})")
+
+
+__all__ = ["add_options", "bench_gains", "bench_run", "bench_study", "check_targets", "recorded_study", "run"]
+
+
+if __name__ == "__main__":  # python -m benchmarks.execution: the same as python -m benchmarks execution
+    from benchmarks.__main__ import main
+
+    sys.exit(main(["execution", *sys.argv[1:]]))

@@ -1,7 +1,7 @@
 """Benchmarks of the gait work: one gait solve, and a library of 15 gaits.
 
-``python -m benchmarks.gaits`` (also run by ``make bench`` through ``python -m benchmarks``)
-measures, for the Table swimmer,
+The section ``gaits`` of ``python -m benchmarks`` (``make bench``; ``python -m benchmarks gaits``,
+or ``python -m benchmarks.gaits``, runs it alone) measures, for the Table swimmer,
 
 * one gait solve on the default grid and at twice its N, at 50 and 200 mT: the "dir+45" problem
   of the table specification (progress along the fastest gait's direction + 45°, free period)
@@ -14,27 +14,25 @@ measures, for the Table swimmer,
 
 and checks the targets: one solve (with its one-cycle re-simulation) ≤ 2 s, the library ≤ 60 s.
 Wall and CPU times are both recorded (the machine may be shared: compare CPU times).
-``--quick`` runs tiny versions (a smoke run; timings mean nothing).
+``--quick`` runs tiny versions (a smoke run; timings mean nothing). The figures go to the
+"gaits" entry of ``results/benchmark.json`` (:mod:`benchmarks.registry`).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import os
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
-from pathlib import Path as FsPath
 from types import MappingProxyType
 from typing import Any
 
+from benchmarks import core
+from benchmarks.core import Log, timed
 from models.params import SwimmerParams
 from models.swimmer import build_model
 from ocp.gait import DEFAULT_GAIT_GRID, CycleGuess, Gait, GaitProblem, GaitSolver
 from ocp.sinusoid import steady_orbit
-from ocp.files import atomic_write_text, to_json
 from scenarios.gaits import load_spec, solve_entries
 
 TARGET_SOLVE_S: float = 2.0
@@ -46,13 +44,6 @@ BENCH_SPEC: str = "table"
 SINUSOID: Mapping[float, tuple[float, float]] = MappingProxyType({50.0: (1.35, 7.0), 200.0: (1.3, 3.0)})
 """Fixed initial sinusoid (β rad, P τ) per bound: the best of each bound's search (the
 baselines of results/gaits/table_50mT and table_200mT), so that no search is timed."""
-DEFAULT_OUT: str = "results/benchmark.json"
-
-
-def _timed(fn: Callable[[], Any]) -> tuple[Any, float, float]:
-    w, c = time.perf_counter(), time.process_time()
-    out = fn()
-    return out, time.perf_counter() - w, time.process_time() - c
 
 
 def _row(label: str, gait: Gait, wall: float, cpu: float) -> dict[str, Any]:
@@ -70,7 +61,7 @@ def _row(label: str, gait: Gait, wall: float, cpu: float) -> dict[str, Any]:
     }
 
 
-def bench_one_solve(hmax_mT: float, N: int, log: Callable[[str], None]) -> list[dict[str, Any]]:
+def bench_one_solve(hmax_mT: float, N: int, log: Log) -> list[dict[str, Any]]:
     """The two single solves at one bound and N (the NLPs built before timing)."""
     params = SwimmerParams.paper()
     model = build_model(params)
@@ -82,10 +73,10 @@ def bench_one_solve(hmax_mT: float, N: int, log: Callable[[str], None]) -> list[
         solver.nlp(kind)  # built once per library; timed in build_s, not in the solve
     guess = CycleGuess.from_sinusoid(orbit, N, params)
     cold = GaitProblem(params, hmax_mT, mode="speed", period_s=orbit.period_s, name="fastest-fixedP")
-    g0, w0, c0 = _timed(lambda: solver.solve(cold, guess, verify=False))
+    g0, w0, c0 = timed(lambda: solver.solve(cold, guess, verify=False))
     warm = GaitProblem(params, hmax_mT, mode="speed", direction_rad=g0.direction_rad + 0.7853981633974483, name="dir+45")
-    g1, w1, c1 = _timed(lambda: solver.solve(warm, g0, verify=False))
-    ver, wv, cv = _timed(lambda: solver._verified(g1, warm.delta, 20))
+    g1, w1, c1 = timed(lambda: solver.solve(warm, g0, verify=False))
+    ver, wv, cv = timed(lambda: solver._verified(g1, warm.delta, 20))
     rows = [_row(f"{hmax_mT:g} mT, N={N}: fastest at fixed P from the sinusoid", g0, w0, c0),
             _row(f"{hmax_mT:g} mT, N={N}: dir+45 from the fastest", g1, w1, c1)]
     rows[-1]["verification_wall_s"], rows[-1]["verification_cpu_s"] = wv, cv
@@ -97,7 +88,7 @@ def bench_one_solve(hmax_mT: float, N: int, log: Callable[[str], None]) -> list[
     return rows
 
 
-def bench_library(hmax_mT: float, log: Callable[[str], None], names: Sequence[str] | None = None, N: int | None = None) -> dict[str, Any]:
+def bench_library(hmax_mT: float, log: Log, names: Sequence[str] | None = None, N: int | None = None) -> dict[str, Any]:
     """The specification's gaits (or ``names``) solved and verified from a fixed sinusoid."""
     spec = load_spec(BENCH_SPEC).with_overrides(hmax_mT=hmax_mT)
     if N is not None:
@@ -106,7 +97,7 @@ def bench_library(hmax_mT: float, log: Callable[[str], None], names: Sequence[st
     beta, P = SINUSOID[hmax_mT]
     orbit = steady_orbit(model, hmax_mT, beta, P * spec.params.scales.time_s)
     solver = GaitSolver(model, hmax_mT, spec.grid)
-    gaits, wall, cpu = _timed(lambda: solve_entries(spec, orbit, names=list(names) if names else None, solver=solver, log=log))
+    gaits, wall, cpu = timed(lambda: solve_entries(spec, orbit, names=list(names) if names else None, solver=solver, log=log))
     ver_cpu = sum(float((g.verification or {}).get("cpu_s", 0.0)) for g in gaits)
     ref = gaits[0]
     return {
@@ -127,10 +118,9 @@ def bench_library(hmax_mT: float, log: Callable[[str], None], names: Sequence[st
     }
 
 
-def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, Any]:
+def run(quick: bool = False, log: Log = core.log) -> dict[str, Any]:
     """Every measurement; the JSON-ready results with the targets checked."""
-    data: dict[str, Any] = {"meta": {"quick": quick, "loadavg_start": [round(v, 2) for v in os.getloadavg()],
-                                     "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}}
+    data: dict[str, Any] = {"meta": {"quick": quick, "loadavg_start": core.loadavg(), "date": core.now()}}
     t0 = time.perf_counter()
     log("one gait solve")
     if quick:
@@ -156,7 +146,7 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
         {"target": f"library of {lib['gaits']} gaits, solves only (verification CPU subtracted) <= {TARGET_LIBRARY_S:g} s",
          "measured": lib["cpu_s"] - lib["verification_cpu_s"], "unit": "s", "met": bool(lib["cpu_s"] - lib["verification_cpu_s"] <= TARGET_LIBRARY_S)},
     ]
-    data["meta"]["loadavg_end"] = [round(v, 2) for v in os.getloadavg()]
+    data["meta"]["loadavg_end"] = core.loadavg()
     data["meta"]["total_run_s"] = time.perf_counter() - t0
     return data
 
@@ -178,27 +168,10 @@ def format_report(data: dict[str, Any]) -> str:
     return "\n".join(L) + "\n"
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m benchmarks.gaits [--quick] [--out PATH]``: writes the "gaits" section of the
-    benchmark JSON (merged into an existing file)."""
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.gaits", description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="tiny sizes (seconds; timings meaningless)")
-    ap.add_argument("--out", default=None, help=f"JSON to merge the 'gaits' section into (default {DEFAULT_OUT}; --quick: none)")
-    args = ap.parse_args(argv)
-    data = run(quick=args.quick, log=lambda s: print(s, flush=True))
-    report = format_report(data)
-    print()
-    print(report, end="")
-    out = args.out if args.out is not None else (None if args.quick else DEFAULT_OUT)
-    if out is not None:
-        data["report"] = report
-        path = FsPath(out)
-        merged = json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
-        merged["gaits"] = data
-        atomic_write_text(path, to_json(merged))
-        print(f"wrote the 'gaits' section of {out}")
-    return 0
+__all__ = ["bench_library", "bench_one_solve", "format_report", "run"]
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # python -m benchmarks.gaits: the same as python -m benchmarks gaits
+    from benchmarks.__main__ import main
+
+    sys.exit(main(["gaits", *sys.argv[1:]]))

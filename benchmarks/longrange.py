@@ -1,7 +1,8 @@
 """Benchmark of the two-scale planner: planning time, correction and re-simulation time, memory.
 
-``python -m benchmarks.longrange [NAMES…]`` (default: long_line) runs, for each long-range
-scenario, the planner in a fresh child process (so that its peak memory is its own) on the
+The section ``longrange`` of ``python -m benchmarks`` (``python -m benchmarks longrange
+[--scenarios NAME …] [--results DIR]``, default long_line; ``python -m benchmarks.longrange`` is
+the same) runs, for each long-range scenario, the planner in a fresh child process (so that its peak memory is its own) on the
 scenario's stroke family (taken from a saved family.json of the same library when there is
 one: fitting it is a one-off per library, timed separately), and prints
 
@@ -11,15 +12,14 @@ one: fitting it is a one-off per library, timed separately), and prints
 
 with CPU times beside the wall times (the machine may be shared: the load average is
 recorded at the start and the end) and the figures of the move (cycles, max distance to the
-path). Writes ``results/benchmark_longrange.json`` (``--out``). ``make bench`` runs it after
-the main benchmark.
+path). Writes ``results/benchmark_longrange.json`` (``--out``). It has no quick mode (a run is
+the planner's own run).
 """
 
 from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
-import os
 import resource
 import sys
 import time
@@ -28,8 +28,13 @@ from dataclasses import replace
 from pathlib import Path as FsPath
 from typing import Any
 
-DEFAULT_OUT: str = "results/benchmark_longrange.json"
+from benchmarks import core
+from benchmarks.core import Log
+
 DEFAULT_SCENARIOS: tuple[str, ...] = ("long_line",)
+"""The scenarios of a default run."""
+DEFAULT_RESULTS: str = "results"
+"""Where the gait libraries and saved families are looked up."""
 TARGET_PLANNING_S: float = 10.0
 """Target: the cycle-scale solve and field synthesis of a 10 ℓ move (wall)."""
 TARGET_CORRECTION_S: float = 180.0
@@ -37,6 +42,7 @@ TARGET_CORRECTION_S: float = 180.0
 TARGET_MEMORY_MB: float = 2048.0
 """Target: peak resident memory of a planner run (MB)."""
 KB_PER_MB: float = 1024.0
+"""kB per MB (``ru_maxrss`` is in kB on Linux)."""
 
 
 def _child(name: str, out_root: str, queue: Any) -> None:
@@ -118,34 +124,29 @@ def format_report(data: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run(names: Sequence[str], out_root: str, log: Any = print) -> dict[str, Any]:
-    """Every scenario in turn; the targets checked."""
-    data: dict[str, Any] = {"loadavg_start": [round(v, 2) for v in os.getloadavg()], "rows": []}
-    for name in names:
+def run(quick: bool = False, log: Log = core.log, scenarios: Sequence[str] = DEFAULT_SCENARIOS, results: str = DEFAULT_RESULTS) -> dict[str, Any]:
+    """Every scenario in turn (the libraries and families under ``results``); the targets checked."""
+    if quick:
+        raise ValueError("the long-range benchmark has no quick mode (quick=True)")
+    data: dict[str, Any] = {"loadavg_start": core.loadavg(), "rows": []}
+    for name in scenarios:
         log(f"long-range benchmark: {name} ...")
-        data["rows"].append(run_one(name, out_root))
-    data["loadavg_end"] = [round(v, 2) for v in os.getloadavg()]
+        data["rows"].append(run_one(name, results))
+    data["loadavg_end"] = core.loadavg()
     data["targets"] = check_targets(data["rows"])
     return data
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m benchmarks.longrange [NAMES…] [--results DIR] [--out PATH]``."""
-    from ocp.files import atomic_write_text, to_json
-
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.longrange", description=__doc__.splitlines()[0])
-    ap.add_argument("names", nargs="*", default=list(DEFAULT_SCENARIOS), help="long-range scenarios (default: long_line)")
-    ap.add_argument("--results", default="results", help="where the gait libraries and saved families are (default: results)")
-    ap.add_argument("--out", default=DEFAULT_OUT, help=f"JSON output (default {DEFAULT_OUT})")
-    args = ap.parse_args(argv)
-    data = run(args.names, args.results, log=lambda s: print(s, flush=True))
-    report = format_report(data)
-    print(report, end="")
-    data["report"] = report
-    atomic_write_text(FsPath(args.out), to_json(data))
-    print(f"wrote {args.out}")
-    return 0
+def add_options(ap: argparse.ArgumentParser) -> None:
+    """The section's own options (``python -m benchmarks longrange --help``)."""
+    ap.add_argument("--scenarios", nargs="+", metavar="NAME", help=f"long-range scenarios (default: {', '.join(DEFAULT_SCENARIOS)})")
+    ap.add_argument("--results", metavar="DIR", help=f"where the gait libraries and saved families are (default: {DEFAULT_RESULTS})")
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+__all__ = ["add_options", "check_targets", "format_report", "run", "run_one"]
+
+
+if __name__ == "__main__":  # python -m benchmarks.longrange: the same as python -m benchmarks longrange
+    from benchmarks.__main__ import main
+
+    sys.exit(main(["longrange", *sys.argv[1:]]))

@@ -24,8 +24,8 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import casadi as ca
-import numpy as np
 
+from benchmarks.core import MS_PER_S, fmt, timed
 from benchmarks.problem import BENCHMARK, BenchmarkProblem
 from models.swimmer import build_model
 from ocp import cascade, fatrop
@@ -36,8 +36,6 @@ from ocp.solver import IpoptOptions, rest_guess, solve
 from scenarios.regression import pinned_settings
 from scenarios.registry import registry
 
-MS_PER_S: float = 1e3
-"""Milliseconds per second."""
 AMD_ORDERING: int = 0
 """MUMPS's pivot order for AMD (Ipopt's mumps_pivot_order)."""
 SAME_OPTIMUM_RTOL: float = 1e-6
@@ -121,12 +119,6 @@ def _jit_cache_off() -> Iterator[None]:
             os.environ[CACHE_ENV] = old
 
 
-def _timed(fn: Callable[[], Solution]) -> tuple[Solution, float, float]:
-    w, c = time.perf_counter(), time.process_time()
-    sol = fn()
-    return sol, time.perf_counter() - w, time.process_time() - c
-
-
 def _row(label: str, sol: Solution, wall: float, cpu: float, **extra: Any) -> dict[str, Any]:
     st = sol.stats
     rf = st.get("refine")
@@ -191,7 +183,7 @@ def run_verified_from_rest(cfg: SpeedConfig, bench: BenchmarkProblem, log: Any) 
                     clear_element_cache()
                 ctx = _jit_cache_off() if cache_off else contextlib.nullcontext()
                 with ctx:
-                    sol, w, c = _timed(fn)
+                    sol, w, c = timed(fn)
                 walls.append(w)
                 cpus.append(c)
             assert sol is not None
@@ -215,7 +207,7 @@ def run_cascade(cfg: SpeedConfig, bench: BenchmarkProblem, log: Any) -> list[dic
         variants.append(("cascade, MUMPS AMD ordering", IpoptOptions(mumps_pivot_order=AMD_ORDERING)))
     init = "auto" if cfg.cascade_N >= cascade.AUTO_N else "cascade"
     for label, ip in variants:
-        sol, wall, cpu = _timed(lambda: solve(prob, grid, init=init, ipopt=ip, jit="auto" if cfg.jit else False))
+        sol, wall, cpu = timed(lambda: solve(prob, grid, init=init, ipopt=ip, jit="auto" if cfg.jit else False))
         row = _row(label, sol, wall, cpu, N=cfg.cascade_N, mumps_pivot_order=ip.mumps_pivot_order)
         for lv in row.get("cascade", []):
             lv["ms_per_iter_wall"] = (lv["solve_time_s"] or math.nan) / max(1, lv["iterations"] or 0) * MS_PER_S
@@ -235,7 +227,7 @@ def run_cascade_vs_rest(log: Any) -> list[dict[str, Any]]:
             prob = sc.problem(st, model=model)
             out: dict[str, Any] = {"scenario": name, "mode": mode, "N": st.grid.N, "scenario_init": st.start()}
             for init in ("rest", "cascade"):
-                sol, wall, cpu = _timed(lambda: solve(prob, st.grid, init=init, ipopt=sc.ipopt(st), verdict=False))
+                sol, wall, cpu = timed(lambda: solve(prob, st.grid, init=init, ipopt=sc.ipopt(st), verdict=False))
                 out[init] = _row(init, sol, wall, cpu)
             jr, jc = out["rest"]["objective"], out["cascade"]["objective"]
             out["cascade_rel_to_rest"] = (jc - jr) / abs(jr) if out["cascade"]["success"] and out["rest"]["success"] else math.nan
@@ -271,7 +263,7 @@ def run_refinement(cfg: SpeedConfig, log: Any) -> list[dict[str, Any]]:
         if cfg.refine_coarse:
             plans.append(("refined from one element", Grid(N=grid.N, degree=grid.degree, scheme=grid.scheme, elements=1), tol_um))
         for label, g, tol in plans:
-            sol, wall, cpu = _timed(lambda: solve(prob, g, init=init, ipopt=ip, refine=tol, fallback=True, jit="auto" if cfg.jit else False))
+            sol, wall, cpu = timed(lambda: solve(prob, g, init=init, ipopt=ip, refine=tol, fallback=True, jit="auto" if cfg.jit else False))
             row = _row(label, sol, wall, cpu, case=name, start_grid=g.to_dict())
             rows.append(row)
             log(f"  refine {name:<15s} {label:<32s} {sol.status} verified={sol.verified} n_w={row['n_variables']} "
@@ -288,7 +280,7 @@ def run_fatrop(cfg: SpeedConfig, bench: BenchmarkProblem, log: Any) -> list[dict
     for N in cfg.fatrop_N:
         grid = bench.grid(N, 1)
         for label, kw in (("ipopt", {}), ("ipopt, AMD", {"ipopt": IpoptOptions(mumps_pivot_order=AMD_ORDERING)}), ("fatrop", {"solver": "fatrop"})):
-            sol, wall, cpu = _timed(lambda: solve(prob, grid, init="rest", jit=cfg.jit, **kw))
+            sol, wall, cpu = timed(lambda: solve(prob, grid, init="rest", jit=cfg.jit, **kw))
             row = _row(label, sol, wall, cpu, N=N)
             row["ms_per_iter_wall"] = (row["solve_s"] or math.nan) / max(1, row["iterations"] or 0) * MS_PER_S
             rows.append(row)
@@ -357,25 +349,19 @@ def run(cfg: SpeedConfig, log: Any = print) -> dict[str, Any]:
 
 
 # ---- report ---------------------------------------------------------------------------------
-def _f(v: Any, spec: str) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "-"
-    return format(v, spec)
-
-
 def format_lines(sp: dict[str, Any]) -> list[str]:
     """The speed section's tables."""
     L: list[str] = []
     L.append("Verified optimum from rest (benchmark problem; wall = the whole solve() call: build, solve, verdict; median of repeats)")
     L.append(f"{'variant':<54s} {'process':<7s} {'wall s':>7s} {'CPU s':>7s} {'n_w':>6s} {'it':>5s} {'resim ℓ':>9s} {'objective':>13s}  verdict")
     for r in sp.get("verified_from_rest", []):
-        L.append(f"{r['label']:<54s} {'fresh' if r['fresh_process'] else 'again':<7s} {_f(r['wall_s'], '7.2f')} {_f(r['cpu_s'], '7.2f')} "
-                 f"{_f(r['n_variables'], '6d')} {_f(r['iterations_all'], '5d')} {_f(r['resim_error_ell'], '9.2e')} {_f(r['objective'], '13.8f')}  {r['verdict']}")
+        L.append(f"{r['label']:<54s} {'fresh' if r['fresh_process'] else 'again':<7s} {fmt(r['wall_s'], '7.2f')} {fmt(r['cpu_s'], '7.2f')} "
+                 f"{fmt(r['n_variables'], '6d')} {fmt(r['iterations_all'], '5d')} {fmt(r['resim_error_ell'], '9.2e')} {fmt(r['objective'], '13.8f')}  {r['verdict']}")
     L.append("")
     L.append("Cascade at large N (benchmark grid, init='auto'): levels N:iterations (ms/it wall)")
     for r in sp.get("cascade", []):
-        lv = ", ".join(f"{x['N']}:{x['iterations']} ({_f(x.get('ms_per_iter_wall'), '.0f')})" for x in r.get("cascade", []))
-        L.append(f"  {r['label']:<30s} {r['status']} {_f(r['wall_s'], '.1f')} s wall ({_f(r['cpu_s'], '.1f')} s CPU), J = {_f(r['objective'], '.10f')}, {r['verdict']}")
+        lv = ", ".join(f"{x['N']}:{x['iterations']} ({fmt(x.get('ms_per_iter_wall'), '.0f')})" for x in r.get("cascade", []))
+        L.append(f"  {r['label']:<30s} {r['status']} {fmt(r['wall_s'], '.1f')} s wall ({fmt(r['cpu_s'], '.1f')} s CPU), J = {fmt(r['objective'], '.10f')}, {r['verdict']}")
         L.append(f"      {lv}")
     if sp.get("cascade_vs_rest"):
         L.append("")
@@ -383,27 +369,27 @@ def format_lines(sp: dict[str, Any]) -> list[str]:
         L.append(f"{'scenario':<16s} {'N':>4s} {'J rest':>14s} {'it':>5s} {'CPU':>6s} {'J cascade':>14s} {'it':>5s} {'CPU':>6s} {'cascade/rest-1':>15s}  cascade status")
         for r in sp["cascade_vs_rest"]:
             a, b = r["rest"], r["cascade"]
-            L.append(f"{r['scenario']:<16s} {r['N']:>4d} {_f(a['objective'], '14.8g')} {_f(a['iterations_all'], '5d')} {_f(a['cpu_s'], '6.1f')} "
-                     f"{_f(b['objective'], '14.8g')} {_f(b['iterations_all'], '5d')} {_f(b['cpu_s'], '6.1f')} {_f(r['cascade_rel_to_rest'], '+15.2e')}  {b['status']}")
+            L.append(f"{r['scenario']:<16s} {r['N']:>4d} {fmt(a['objective'], '14.8g')} {fmt(a['iterations_all'], '5d')} {fmt(a['cpu_s'], '6.1f')} "
+                     f"{fmt(b['objective'], '14.8g')} {fmt(b['iterations_all'], '5d')} {fmt(b['cpu_s'], '6.1f')} {fmt(r['cascade_rel_to_rest'], '+15.2e')}  {b['status']}")
     L.append("")
     L.append("Mesh refinement by re-simulation (tol 1e-3 ℓ) against the uniform grid, each case's own N, mode and start")
     L.append(f"{'case':<15s} {'grid':<32s} {'n_w':>6s} {'elements':>8s} {'wall s':>7s} {'CPU s':>6s} {'it':>5s} {'resim ℓ':>9s} {'objective':>13s} {'verified':>8s}  rounds (elements:it)")
     for r in sp.get("refinement", []):
         rounds = " ".join(f"{x['n_elements']}:{x['iterations']}" for x in r.get("refine_rounds", []))
-        L.append(f"{r['case']:<15s} {r['label']:<32s} {_f(r['n_variables'], '6d')} {_f(r['n_elements'], '8d')} {_f(r['wall_s'], '7.1f')} {_f(r['cpu_s'], '6.1f')} "
-                 f"{_f(r['iterations_all'], '5d')} {_f(r['resim_error_ell'], '9.2e')} {_f(r['objective'], '13.8g')} {str(r['verified']):>8s}  {rounds}")
+        L.append(f"{r['case']:<15s} {r['label']:<32s} {fmt(r['n_variables'], '6d')} {fmt(r['n_elements'], '8d')} {fmt(r['wall_s'], '7.1f')} {fmt(r['cpu_s'], '6.1f')} "
+                 f"{fmt(r['iterations_all'], '5d')} {fmt(r['resim_error_ell'], '9.2e')} {fmt(r['objective'], '13.8g')} {str(r['verified']):>8s}  {rounds}")
     L.append("")
     L.append("fatrop against Ipopt from rest (benchmark grid, jit)")
     L.append(f"{'N':>5s} {'solver':<11s} {'it':>5s} {'objective':>15s} {'build s':>8s} {'solve s':>8s} {'ms/it':>7s} {'wall s':>7s}  status")
     for r in sp.get("fatrop", []):
-        L.append(f"{r['N']:>5d} {r['label']:<11s} {_f(r['iterations'], '5d')} {_f(r['objective'], '15.10f')} {_f(r['build_s'], '8.2f')} {_f(r['solve_s'], '8.2f')} "
-                 f"{_f(r['ms_per_iter_wall'], '7.1f')} {_f(r['wall_s'], '7.2f')}  {r['status']}")
+        L.append(f"{r['N']:>5d} {r['label']:<11s} {fmt(r['iterations'], '5d')} {fmt(r['objective'], '15.10f')} {fmt(r['build_s'], '8.2f')} {fmt(r['solve_s'], '8.2f')} "
+                 f"{fmt(r['ms_per_iter_wall'], '7.1f')} {fmt(r['wall_s'], '7.2f')}  {r['status']}")
     L.append("")
     L.append("Cost per iteration, first iterations from rest (benchmark grid, jit; CPU)")
     L.append(f"{'solver':<8s} {'ordering':>8s} {'N':>5s} {'ms/it':>8s} {'eval ms/it':>10s} {'rest ms/it':>10s} {'set-up s':>9s}")
     for r in sp.get("per_iteration", []):
-        L.append(f"{r['solver']:<8s} {_f(r['mumps_pivot_order'], '8d')} {r['N']:>5d} {_f(r['ms_per_iter_cpu'], '8.1f')} {_f(r['evaluations_ms_per_iter_cpu'], '10.1f')} "
-                 f"{_f(r['rest_ms_per_iter_cpu'], '10.1f')} {_f(r['setup_cpu_s'], '9.2f')}")
+        L.append(f"{r['solver']:<8s} {fmt(r['mumps_pivot_order'], '8d')} {r['N']:>5d} {fmt(r['ms_per_iter_cpu'], '8.1f')} {fmt(r['evaluations_ms_per_iter_cpu'], '10.1f')} "
+                 f"{fmt(r['rest_ms_per_iter_cpu'], '10.1f')} {fmt(r['setup_cpu_s'], '9.2f')}")
     return L
 
 

@@ -1,5 +1,5 @@
-"""Sweep throughput and per-cell overhead: ``python -m benchmarks.sweeps`` (also a section of
-``python -m benchmarks``).
+"""Sweep throughput and per-cell overhead: the section ``sweeps`` of ``python -m benchmarks``
+(``python -m benchmarks sweeps [--cells N]``; ``python -m benchmarks.sweeps`` is the same).
 
 The same 20 cells (the circle scenario at N = 30, about 2 s each on a quiet core; α0 moved by
 1e-3 rad from cell to cell so that every cell is distinct and they cost the same) run three
@@ -22,6 +22,7 @@ cluster's start-up are reported beside. The targets: overhead per cell at most 5
 cell; 2 workers at least 1.7 times the serial throughput. The load average before and after
 each run is recorded: on a shared machine the wall-time figures are only as good as it was
 quiet. ``--quick`` runs 2 tiny cells serially (for the test suite; timings meaningless).
+Results go to ``results/benchmark_sweeps.json`` (:mod:`benchmarks.registry`).
 """
 
 from __future__ import annotations
@@ -32,21 +33,21 @@ import os
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path as FsPath
 from typing import Any
 
 import pandas as pd
 
-from ocp.files import atomic_write_text, to_json
+from benchmarks import core
+from benchmarks.core import Log
 from scenarios.sweep import run_sweep
 from scenarios.sweep_spec import SweepSpec, spec_from_dict
 
-DEFAULT_OUT: str = "results/benchmark_sweeps.json"
-"""Where ``python -m benchmarks.sweeps`` writes its figures."""
 N_CELLS: int = 20
 """Cells of the throughput sweep (the 20-cell sweep of the throughput target)."""
 CELL_SCENARIO: str = "circle"
+"""The scenario of the benchmark cells."""
 CELL_N: int = 30
 """Control intervals of a benchmark cell: about 2 s of Ipopt and re-simulation on a quiet core."""
 ALPHA0_START_RAD: float = math.pi / 4
@@ -59,7 +60,11 @@ TARGET_OVERHEAD_FRACTION: float = 0.05
 TARGET_SPEEDUP: float = 1.7
 """Target: 2 workers give at least this many times the serial throughput."""
 QUICK_CELLS: int = 2
+"""Cells of the quick run."""
 QUICK_N: int = 8
+"""Control intervals of a quick cell."""
+MIN_CELLS: int = 2
+"""Fewest cells of a run (the overhead per cell needs more than one)."""
 
 
 def bench_spec(n_cells: int = N_CELLS, N: int = CELL_N, scenario: str = CELL_SCENARIO) -> SweepSpec:
@@ -120,9 +125,11 @@ def cpu_bound_speedup(serial: dict[str, Any], parallel: dict[str, Any], cores: i
     return cores * per_cell["s"] / per_cell["p"] if per_cell["p"] > 0 else math.nan
 
 
-def run(quick: bool = False, log: Callable[[str], None] = print, cells: int = N_CELLS) -> dict[str, Any]:
+def run(quick: bool = False, log: Log = core.log, cells: int = N_CELLS) -> dict[str, Any]:
     """The three runs (serial, 1 worker, 2 workers) of ``cells`` cells and the targets;
     JSON-ready (the speedup target is stated for 20 cells)."""
+    if isinstance(cells, bool) or not isinstance(cells, int) or cells < MIN_CELLS:
+        raise ValueError(f"cells must be an integer of at least {MIN_CELLS}, got {cells!r}")
     quiet: dict[str, Any] = {"progress": False, "log": lambda s: None, "figures": False}
     if quick:
         spec = bench_spec(QUICK_CELLS, QUICK_N, "line")
@@ -211,25 +218,15 @@ def format_report(data: dict[str, Any]) -> str:
     return "\n".join(L) + "\n"
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``python -m benchmarks.sweeps [--quick] [--out PATH]``."""
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.sweeps", description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="2 tiny cells, serially (timings meaningless)")
-    ap.add_argument("--out", default=None, help=f"JSON output (default {DEFAULT_OUT}; --quick writes nothing unless given)")
-    ap.add_argument("--cells", type=int, default=N_CELLS, help=f"cells per run (default {N_CELLS})")
-    args = ap.parse_args(argv)
-    if args.cells < 2:
-        ap.error(f"--cells must be at least 2, got {args.cells}")
-    data = run(quick=args.quick, log=lambda s: print(s, flush=True), cells=args.cells)
-    report = format_report(data)
-    print(report, end="")
-    out = args.out if args.out is not None else (None if args.quick else DEFAULT_OUT)
-    if out is not None:
-        data["report"] = report
-        atomic_write_text(FsPath(out), to_json(data))
-        print(f"wrote {out}")
-    return 0
+def add_options(ap: argparse.ArgumentParser) -> None:
+    """The section's own options (``python -m benchmarks sweeps --help``)."""
+    ap.add_argument("--cells", type=int, help=f"cells per run (default {N_CELLS})")
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+__all__ = ["add_options", "bench_spec", "cpu_bound_speedup", "format_report", "measure", "run"]
+
+
+if __name__ == "__main__":  # python -m benchmarks.sweeps: the same as python -m benchmarks sweeps
+    from benchmarks.__main__ import main
+
+    sys.exit(main(["sweeps", *sys.argv[1:]]))

@@ -1,4 +1,5 @@
-"""The benchmark runs end to end at tiny N (``python -m benchmarks --quick``).
+"""The solver section of the benchmarks runs end to end at tiny N (``python -m benchmarks solver
+--quick``), and the section registry dispatches.
 
 No timing is asserted anywhere here (timings belong to ``make bench``, not to the test
 suite). What is checked are numbers with an independent truth:
@@ -20,11 +21,19 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path as FsPath
 
 import numpy as np
 import pytest
 
-from benchmarks.__main__ import QUICK, SAME_OPTIMUM_RTOL, format_report, main
+from benchmarks import figures, registry
+from benchmarks.__main__ import main
+from benchmarks.config import QUICK
+from benchmarks.side_by_side import SAME_OPTIMUM_RTOL
+from benchmarks.solver import format_report
 from benchmarks.problem import BENCHMARK
 from benchmarks.textbook import explicit_rhs
 from models.swimmer import build_model
@@ -36,6 +45,8 @@ RESIDUAL_TOL: float = 1e-10
 double precision leaves ~1e-14; 1e-10 leaves room for conditioning near |α| → π."""
 RESIM_AGREE_TOL_ELL: float = 1e-6
 """Re-simulated errors of two runs on the same optimum (units ℓ)."""
+ALIAS_TIMEOUT_S: float = 120.0
+"""Longest wait for a quick section in a child process (s; it takes a few)."""
 FIELD_AGREE_TOL_H0: float = 1e-4
 """Optimal fields of the two formulations at the same optimum (units H₀; Ipopt tol 1e-8
 on the scaled NLP leaves differences ~1e-7, the tolerance leaves room for scaling)."""
@@ -44,7 +55,7 @@ on the scaled NLP leaves differences ~1e-7, the tolerance leaves room for scalin
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
     out = tmp_path_factory.mktemp("bench") / "benchmark.json"
-    assert main(["--quick", "--out", str(out)]) == 0
+    assert main(["solver", "--quick", "--out", str(out)]) == 0
     return json.loads(out.read_text(encoding="utf-8"))
 
 
@@ -101,3 +112,104 @@ def test_every_solve_succeeds_and_resimulates(quick_run: dict) -> None:
         assert r["success"], r["status"]
         assert math.isfinite(r["resim_error_ell"])
         assert r["iterations"] > 0
+
+
+# ---- the section registry -------------------------------------------------------------------
+FAKE_SECTION: str = '''
+import argparse
+
+
+def add_options(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--n", type=int)
+
+
+def run(quick: bool = False, n: int = 3) -> dict:
+    return {"quick": quick, "n": n}
+
+
+def format_report(data: dict) -> str:
+    return f"fake section: n = {data['n']}\\n"
+'''
+"""A section module as the registry expects one: run, format_report and options of its own."""
+
+
+@pytest.fixture()
+def fake_sections(tmp_path: FsPath, monkeypatch: pytest.MonkeyPatch) -> dict:
+    """The registry replaced by three sections: one that works, one whose module is not there,
+    one whose module fails on a missing dependency of its own."""
+    (tmp_path / "fake_bench_section.py").write_text(FAKE_SECTION, encoding="utf-8")
+    (tmp_path / "broken_bench_section.py").write_text("import no_such_dependency_of_a_section\n", encoding="utf-8")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    sections = {
+        "fake": registry.Section("fake", "fake_bench_section", "a fake", str(tmp_path / "fake.json")),
+        "shared": registry.Section("shared", "fake_bench_section", "a fake sharing the file", str(tmp_path / "fake.json"), key="shared"),
+        "ghost": registry.Section("ghost", "no_such_bench_section", "not in this checkout", str(tmp_path / "ghost.json")),
+        "broken": registry.Section("broken", "broken_bench_section", "fails to import", str(tmp_path / "broken.json"), default=False),
+    }
+    monkeypatch.setattr(registry, "SECTIONS", tuple(sections.values()))
+    return sections
+
+
+def test_sections_run_by_name_with_their_own_options(fake_sections: dict) -> None:
+    out = FsPath(fake_sections["fake"].out)
+    assert main(["fake", "--n", "5"]) == 0
+    assert json.loads(out.read_text(encoding="utf-8")) == {"quick": False, "n": 5, "report": "fake section: n = 5\n"}
+    # the shared entry is written into the same file; rewriting the owner keeps it
+    assert main(["shared", "--n", "7"]) == 0
+    assert main(["fake"]) == 0  # no options given: run's own defaults
+    data = json.loads(out.read_text(encoding="utf-8"))
+    assert data["n"] == 3 and data["shared"]["n"] == 7
+    # --quick writes nothing unless --out says where
+    assert main(["fake", "--quick", "--n", "9"]) == 0
+    assert json.loads(out.read_text(encoding="utf-8"))["n"] == 3
+
+
+def test_missing_section_module_is_skipped(fake_sections: dict, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([]) == 0  # the default set: fake, shared and ghost (broken is not a default)
+    printed = capsys.readouterr().out
+    assert "ghost: no_such_bench_section is not in this checkout; skipped" in printed
+    assert not FsPath(fake_sections["ghost"].out).exists()
+    assert main(["--list"]) == 0
+    listing = capsys.readouterr().out
+    assert "(module missing in this checkout)" in listing
+    assert "its module fails to import: No module named 'no_such_dependency_of_a_section'" in listing
+
+
+def test_an_error_inside_a_section_module_is_not_hidden(fake_sections: dict) -> None:
+    with pytest.raises(ModuleNotFoundError, match="no_such_dependency_of_a_section"):
+        main(["broken"])
+
+
+@pytest.mark.parametrize("argv", [["nope"], ["fake", "ghost", "--n", "2"], ["fake", "shared", "--out", "x.json"], ["fake", "--m", "1"]])
+def test_bad_command_lines_stop_with_a_usage_error(fake_sections: dict, argv: list[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+
+
+def test_registry_names_every_section_and_longrange_has_no_quick() -> None:
+    assert registry.names() == ["solver", "sweeps", "gaits", "figures", "propagate", "longrange", "execution"]
+    assert "longrange" not in [s.name for s in registry.default_sections(quick=True)]
+    with pytest.raises(SystemExit):
+        main(["longrange", "--quick"])
+    with pytest.raises(ValueError, match="unknown benchmark section 'nope'"):
+        registry.get("nope")
+
+
+def test_figures_section_draws_the_demo_gif_once_per_frame(tmp_path: FsPath) -> None:
+    # the committed demo plan (results/rescue_line/ocp); one full Agg draw per GIF: the axes once, the frames blitted
+    out = tmp_path / "figures.json"
+    assert main(["figures", "--quick", "--out", str(out)]) == 0
+    fig = json.loads(out.read_text(encoding="utf-8"))["figures"]
+    assert fig["animate"]["gif_frames"] == fig["animate"]["n_frames"] == figures.QUICK_FRAMES
+    assert fig["animate"]["gif_size_px"] == [400, 320]
+    assert fig["animate"]["agg_draws_per_gif"] == 1
+
+
+def test_module_alias_runs_the_section(tmp_path: FsPath) -> None:
+    # python -m benchmarks.figures is python -m benchmarks figures
+    out = tmp_path / "alias.json"
+    run = subprocess.run([sys.executable, "-m", "benchmarks.figures", "--quick", "--out", str(out)], capture_output=True, text=True,
+                         env={**os.environ, "MPLBACKEND": "Agg"}, cwd=FsPath(__file__).resolve().parent.parent, timeout=ALIAS_TIMEOUT_S, check=False)
+    assert run.returncode == 0, run.stderr
+    assert json.loads(out.read_text(encoding="utf-8"))["figures"]["animate"]["n_frames"] == figures.QUICK_FRAMES
