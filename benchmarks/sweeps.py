@@ -39,8 +39,7 @@ from typing import Any
 import pandas as pd
 
 from ocp.files import atomic_write_text, to_json
-from scenarios.sweep import run_sweep
-from scenarios.sweep_spec import SweepSpec, spec_from_dict
+from scenarios.sweep import SweepSpec, run_sweep, spec_from_dict
 
 DEFAULT_OUT: str = "results/benchmark_sweeps.json"
 """Where ``python -m benchmarks.sweeps`` writes its figures."""

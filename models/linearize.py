@@ -79,19 +79,26 @@ def kalman_matrix(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     return np.hstack(blocks)
 
 
-def pi2_rank(K: np.ndarray, rtol: float = KALMAN_RANK_RTOL) -> tuple[int, np.ndarray]:
-    """Rank of the first two rows of K, on unit-normalised columns (see KALMAN_RANK_RTOL)."""
-    P = K[:2, :]
+def scaled_rank(K: np.ndarray, rows: int | None = None, rtol: float = KALMAN_RANK_RTOL) -> tuple[int, np.ndarray]:
+    """The Kalman rank rule: rank of the first ``rows`` rows of K (all rows for None), each
+    column divided by the norm of K's column (zero columns dropped), a singular value counting
+    when above rtol·max(1, σ₁) (see KALMAN_RANK_RTOL); the rank and the singular values."""
+    P = K if rows is None else K[:rows, :]
     norms = np.linalg.norm(K, axis=0)
     keep = norms > 0
     P = P[:, keep] / norms[keep]
     if P.size == 0:
-        return 0, np.zeros(2)
+        return 0, np.zeros(P.shape[0])
     s = np.linalg.svd(P, compute_uv=False)
-    if s.size < 2:
-        s = np.pad(s, (0, 2 - s.size))
     col_scale = max(1.0, float(s[0]))
     return int(np.sum(s > rtol * col_scale)), s
+
+
+def pi2_rank(K: np.ndarray, rtol: float = KALMAN_RANK_RTOL) -> tuple[int, np.ndarray]:
+    """Rank of the first two rows of K, on unit-normalised columns (:func:`scaled_rank`);
+    two singular values (zeros appended when K has fewer columns)."""
+    rank, s = scaled_rank(K, 2, rtol)
+    return rank, np.pad(s, (0, 2 - s.size)) if s.size < 2 else s
 
 
 def linearise(swimmer: SwimmerParams | SwimmerModel) -> Linearisation:

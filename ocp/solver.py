@@ -154,7 +154,7 @@ def field_bound_hint(problem: Problem, explicit: Solution | None = None) -> str:
     or computed now); exact tracking lies in every tube, so a bound above it is feasible up
     to the piecewise-constant discretisation. In point mode from rest at the origin: the
     least bound for which the linearised swimmer reaches the target (a convex problem,
-    ``ocp.linear.min_peak_field_mT``; valid while the target is small, below ~0.3 μm).
+    ``ocp.linear_steering.min_peak_field_mT``; valid while the target is small, below ~0.3 μm).
     """
     if problem.hmax_mT is None:
         return ""
@@ -178,10 +178,10 @@ def field_bound_hint(problem: Problem, explicit: Solution | None = None) -> str:
     at_rest = np.allclose(z0, problem.params.rest_state(0.0, 0.0, 0.0))
     if problem.mode != "point" or not at_rest:
         return ""
-    from ocp import linear
+    from ocp import linear_steering
 
     try:
-        need = linear.min_peak_field_mT(problem.model, problem.target_um, problem.T_s, HINT_LINEAR_INTERVALS)
+        need = linear_steering.min_peak_field_mT(problem.model, problem.target_um, problem.T_s, HINT_LINEAR_INTERVALS)
     except (ValueError, RuntimeError):
         return ""
     side = "above" if need > hmax else "within"

@@ -18,7 +18,8 @@ from typing import Any
 
 from scenarios.exit_codes import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_SOLVER_FAILED, EXIT_UNVERIFIED, worst
 
-DEFAULT_OUT = FsPath("results")
+DEFAULT_OUT: FsPath = FsPath("results")
+"""Where results go unless --out says otherwise."""
 OVERRIDE_KEYS: tuple[str, ...] = (
     "N", "degree", "scheme", "elements", "mode", "eps_um", "weight", "delta", "hmax_mT", "init", "max_iter",
     "max_wall_time_s", "resim_tol_um", "refine", "solver",
@@ -71,20 +72,11 @@ def _check_out(out: FsPath) -> None:
         raise ValueError(f"--out {str(out)!r}: cannot write under {str(base)!r} ({err.strerror or err})") from None
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _add_solve(sub: Any, common: list[argparse.ArgumentParser]) -> None:
+    """The ``solve`` command: a scenario (or all), with optimal-control overrides."""
     from ocp.collocation import SCHEMES
     from ocp.problem import MODES
     from ocp.solver import INIT_AUTO, INIT_KINDS, SOLVERS
-
-    out = _Parser(add_help=False)
-    out.add_argument("--out", type=FsPath, default=DEFAULT_OUT, help="results folder (default: results)")
-    quiet = _Parser(add_help=False)
-    quiet.add_argument("--quiet", action="store_true", help="no progress output")
-    common = [out, quiet]
-
-    p = _Parser(prog="python -m scenarios", description="Solve, compare and inspect the swimmer's scenarios.")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    sub.add_parser("list", help="list the scenarios", description="List the built-in scenarios.")
 
     s = sub.add_parser(
         "solve",
@@ -116,6 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
     s.add_argument("--eps-study", action="store_true", help="long-range scenarios: also the smallest eps the planner holds")
 
+
+def _add_studies(sub: Any, common: list[argparse.ArgumentParser], out: argparse.ArgumentParser) -> None:
+    """``compare``, ``controllability`` and ``readme``."""
     c = sub.add_parser(
         "compare",
         parents=common,
@@ -123,7 +118,6 @@ def build_parser() -> argparse.ArgumentParser:
         description="Exact tracking against the optimal control in its modes, and energy against tube radius.",
     )
     c.add_argument("name", help="scenario name or .toml path")
-
     sub.add_parser(
         "controllability",
         parents=common,
@@ -133,6 +127,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("readme", parents=[out], help="write results/README.md from the saved summaries",
                    description="Regenerate the results table from OUT/*/summary.json.")
 
+
+def _add_gaits(sub: Any, common: list[argparse.ArgumentParser]) -> None:
+    """The ``gaits`` command: a gait library per bound."""
     gp = sub.add_parser("gaits", parents=common, help="optimal periodic gaits: build a gait library",
                         description="Solve, verify and save a gait library (results/gaits/NAME_<Hmax>mT/).")
     gp.add_argument("spec", nargs="?", default="table", help="gait specification name or .toml path (default: table)")
@@ -141,6 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
     gp.add_argument("--speed-curve", action="store_true", help="also the fastest gait and sinusoid against Hmax")
     gp.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
 
+
+def _add_execute(sub: Any, common: list[argparse.ArgumentParser]) -> None:
+    """The ``execute`` command: the execution study."""
     x = sub.add_parser(
         "execute",
         parents=common,
@@ -157,12 +157,14 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--keep", action="store_true",
                    help="keep the previous run's methods not named by --methods (same settings and plan required)")
 
+
+def _add_regression_and_sweep(sub: Any) -> None:
+    """``regression`` and ``sweep`` (their own --out and --quiet)."""
     g = sub.add_parser("regression", help="recompute the regression values",
                        description="Recompute Ipopt objectives per scenario and mode; --update writes tests/regression/.")
     g.add_argument("--update", action="store_true", help="write tests/regression/NAME.json")
     g.add_argument("names", nargs="*", help="scenarios (default: all)")
-
-    w = sub.add_parser("sweep", help="a design or parameter sweep on Dask (see scenarios/sweep.py)",
+    w = sub.add_parser("sweep", help="a design or parameter sweep on Dask (see scenarios/sweep/)",
                        description="Run the cells of a sweep file without a row yet; OUT/sweeps/NAME/.")
     w.add_argument("spec", help="a sweep .toml file, or the name of a built-in one")
     w.add_argument("--out", type=FsPath, default=DEFAULT_OUT, help="results folder (default: results)")
@@ -172,6 +174,23 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--retry-failed", action="store_true", help="also run the cells recorded as failed")
     w.add_argument("--dry-run", action="store_true", help="validate and list the cells to run; run nothing")
     w.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line's parser: one sub-parser per command, errors on one line (exit 2)."""
+    out = _Parser(add_help=False)
+    out.add_argument("--out", type=FsPath, default=DEFAULT_OUT, help="results folder (default: results)")
+    quiet = _Parser(add_help=False)
+    quiet.add_argument("--quiet", action="store_true", help="no progress output")
+    common = [out, quiet]
+    p = _Parser(prog="python -m scenarios", description="Solve, compare and inspect the swimmer's scenarios.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub.add_parser("list", help="list the scenarios", description="List the built-in scenarios.")
+    _add_solve(sub, common)
+    _add_studies(sub, common, out)
+    _add_gaits(sub, common)
+    _add_execute(sub, common)
+    _add_regression_and_sweep(sub)
     return p
 
 
@@ -268,12 +287,16 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_controllability(args: argparse.Namespace) -> int:
-    from scenarios.controllability import run
+    from scenarios.controllability import OUT_NAME, run
+    from scenarios.staging import INTERRUPTED
 
     _check_out(args.out)
-    out = args.out / "controllability"
-    run(out, progress=not args.quiet)
+    out = args.out / OUT_NAME
+    summary = run(out, progress=not args.quiet)
     print(f"controllability results in {out}/")
+    if summary.get("status") == INTERRUPTED:
+        print(f"interrupted during {summary.get('interrupted_during')}: what was computed is saved", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return EXIT_OK
 
 

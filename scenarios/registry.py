@@ -38,11 +38,8 @@ Every error names the file and the bad key or value.
 
 from __future__ import annotations
 
-import difflib
 import math
-import tomllib
 from dataclasses import dataclass, field, fields, replace
-from importlib import resources
 from pathlib import Path as FsPath
 from typing import Any
 
@@ -55,6 +52,7 @@ from ocp.paths import Path, path_from_dict
 from ocp.problem import Problem
 from ocp.solution import Solution
 from ocp.solver import INIT_AUTO, INIT_KINDS, SOLVERS, IpoptOptions
+from scenarios.specs import SpecError, builtin_names, check_keys, errors_as, number, read_builtin, read_toml, table
 
 SCENARIO_LEVEL_KEYS: frozenset[str] = frozenset({"params", "path", "T_s", "theta0_rad", "Z0"})
 """Problem fields a scenario sets once for all its runs (swimmer, path, horizon, start)."""
@@ -65,9 +63,11 @@ RUN_KEYS: frozenset[str] = frozenset({"init", "max_iter", "max_wall_time_s", "re
 TOP_KEYS: frozenset[str] = frozenset(
     {"description", "T_s", "theta0_rad", "Z0", "swimmer", "path", "explicit", "ocp", "compare", "regression"}
 )
+BUILTIN_FOLDER: str = "data"
+"""Folder of the built-in scenario files inside the scenarios package."""
 
 
-class ScenarioError(ValueError):
+class ScenarioError(SpecError):
     """A scenario file or name that cannot be used; the message says which and why."""
 
 
@@ -189,96 +189,86 @@ class Scenario:
         }
 
 
-def _table(src: str, data: dict[str, Any], key: str) -> dict[str, Any]:
-    value = data.get(key, {})
-    if not isinstance(value, dict):
-        raise ScenarioError(f"{src}: [{key}] must be a table, got {value!r}")
-    return value
-
-
-def _number(src: str, key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f"{src}: {key} must be a number, got {value!r}")
-    if not math.isfinite(value):
-        raise ScenarioError(f"{src}: {key} must be finite, got {value!r}")
-    return float(value)
-
-
-def _ocp_settings(src: str, table: dict[str, Any], base: OcpSettings | None = None) -> OcpSettings:
-    unknown = set(table) - PROBLEM_KEYS - GRID_KEYS - RUN_KEYS
-    if unknown:
-        raise ScenarioError(
-            f"{src}: unknown key(s) {sorted(unknown)} in [ocp]; allowed: "
-            f"{sorted(PROBLEM_KEYS | GRID_KEYS | RUN_KEYS)}"
-        )
+def _ocp_settings(src: str, where: str, entries: dict[str, Any], base: OcpSettings | None = None) -> OcpSettings:
+    """The optimal-control settings of table ``where`` ("ocp" or "regression") over ``base``."""
+    check_keys(src, where, entries, PROBLEM_KEYS | GRID_KEYS | RUN_KEYS)
     start = OcpSettings() if base is None else base
     try:
-        return start.with_overrides(**table)
+        return start.with_overrides(**entries)
     except (TypeError, ValueError) as err:
-        raise ScenarioError(f"{src}: [ocp] {err}") from None
+        raise ScenarioError(f"{src}: [{where}] {err}") from None
 
 
-def scenario_from_dict(name: str, data: dict[str, Any], src: str = "<dict>") -> Scenario:
-    """Build and validate a scenario from the content of its TOML file."""
-    unknown = set(data) - TOP_KEYS
-    if unknown:
-        raise ScenarioError(f"{src}: unknown key(s) {sorted(unknown)}; allowed: {sorted(TOP_KEYS)}")
-    for key in ("T_s", "path"):
-        if key not in data:
-            raise ScenarioError(f"{src}: missing required key {key!r}")
+def _start_state(src: str, raw: Any, params: SwimmerParams, path: Path) -> tuple[float, ...]:
+    """The Z0 entry: n_states numbers on the path's start (ScenarioError otherwise)."""
+    if not isinstance(raw, list) or len(raw) != params.n_states:
+        raise ScenarioError(
+            f"{src}: Z0 must be a list of {params.n_states} numbers (x um, y um, theta rad, alpha rad ...), got {raw!r}"
+        )
+    Z0 = tuple(number(src, f"Z0[{i}]", v) for i, v in enumerate(raw))
+    gap = math.hypot(Z0[0] - path.start()[0], Z0[1] - path.start()[1])
+    if gap > START_TOLERANCE_ELL * params.length_um:
+        raise ScenarioError(
+            f"{src}: Z0 = {list(Z0)} starts {gap:.3g} um from the path's start {path.start().tolist()} um; the "
+            "explicit method starts on the path: move the path (its start_um) instead"
+        )
+    return Z0
+
+
+def _compare_eps(src: str, data: dict[str, Any]) -> tuple[float, ...]:
+    """The [compare] tube radii (μm, each positive)."""
+    eps = table(src, data, "compare").get("eps_um", [])
+    if not isinstance(eps, list):
+        raise ScenarioError(f"{src}: [compare] eps_um must be a list, got {eps!r}")
+    return tuple(number(src, f"[compare] eps_um[{i}]", e, positive=True) for i, e in enumerate(eps))
+
+
+def _swimmer_path_explicit(src: str, data: dict[str, Any]) -> tuple[SwimmerParams, Path, ExplicitOptions]:
+    """The [swimmer], [path] and [explicit] tables, each error naming its table."""
     try:
-        params = SwimmerParams.from_dict(_table(src, data, "swimmer")) if "swimmer" in data else SwimmerParams.paper()
+        params = SwimmerParams.from_dict(table(src, data, "swimmer")) if "swimmer" in data else SwimmerParams.paper()
+    except SpecError:
+        raise
     except ValueError as err:
         raise ScenarioError(f"{src}: [swimmer] {err}") from None
     try:
-        path = path_from_dict(_table(src, data, "path"))
+        path = path_from_dict(table(src, data, "path"))
+    except SpecError:
+        raise
     except (TypeError, ValueError) as err:
         raise ScenarioError(f"{src}: [path] {err}") from None
     try:
-        explicit = ExplicitOptions(**_table(src, data, "explicit"))
-    except TypeError as err:
+        explicit = ExplicitOptions(**table(src, data, "explicit"))
+    except SpecError:
+        raise
+    except (TypeError, ValueError) as err:
         raise ScenarioError(f"{src}: [explicit] {err}") from None
-    except ValueError as err:
-        raise ScenarioError(f"{src}: [explicit] {err}") from None
-    ocp = _ocp_settings(src, _table(src, data, "ocp"))
-    regression = _ocp_settings(src, _table(src, data, "regression"), ocp) if "regression" in data else None
-    compare = _table(src, data, "compare")
-    eps = compare.get("eps_um", [])
-    if not isinstance(eps, list):
-        raise ScenarioError(f"{src}: [compare] eps_um must be a list, got {eps!r}")
-    for i, e in enumerate(eps):
-        if _number(src, f"[compare] eps_um[{i}]", e) <= 0:
-            raise ScenarioError(f"{src}: [compare] eps_um[{i}] must be positive, got {e!r}")
-    T_s = _number(src, "T_s", data["T_s"])
-    if T_s <= 0:
-        raise ScenarioError(f"{src}: T_s must be positive, got {T_s!r}")
-    Z0 = None
-    if "Z0" in data:
-        raw = data["Z0"]
-        if not isinstance(raw, list) or len(raw) != params.n_states:
-            raise ScenarioError(
-                f"{src}: Z0 must be a list of {params.n_states} numbers (x um, y um, theta rad, alpha rad ...), got {raw!r}"
-            )
-        Z0 = tuple(_number(src, f"Z0[{i}]", v) for i, v in enumerate(raw))
-        gap = math.hypot(Z0[0] - path.start()[0], Z0[1] - path.start()[1])
-        if gap > START_TOLERANCE_ELL * params.length_um:
-            raise ScenarioError(
-                f"{src}: Z0 = {list(Z0)} starts {gap:.3g} um from the path's start {path.start().tolist()} um; the "
-                "explicit method starts on the path: move the path (its start_um) instead"
-            )
+    return params, path, explicit
+
+
+@errors_as(ScenarioError)
+def scenario_from_dict(name: str, data: dict[str, Any], src: str = "<dict>") -> Scenario:
+    """Build and validate a scenario from the content of its TOML file."""
+    check_keys(src, "", data, TOP_KEYS)
+    for key in ("T_s", "path"):
+        if key not in data:
+            raise ScenarioError(f"{src}: missing required key {key!r}")
+    params, path, explicit = _swimmer_path_explicit(src, data)
+    ocp = _ocp_settings(src, "ocp", table(src, data, "ocp"))
+    regression = _ocp_settings(src, "regression", table(src, data, "regression"), ocp) if "regression" in data else None
     sc = Scenario(
         name=name,
         description=str(data.get("description", "")),
         params=params,
         path=path,
-        T_s=T_s,
-        theta0_rad=_number(src, "theta0_rad", data.get("theta0_rad", 0.0)),
+        T_s=number(src, "T_s", data["T_s"], positive=True),
+        theta0_rad=number(src, "theta0_rad", data.get("theta0_rad", 0.0)),
         explicit=explicit,
         ocp=ocp,
-        compare_eps_um=tuple(_number(src, f"[compare] eps_um[{i}]", e) for i, e in enumerate(eps)),
+        compare_eps_um=_compare_eps(src, data),
         regression=regression,
         source=src,
-        Z0=Z0,
+        Z0=_start_state(src, data["Z0"], params, path) if "Z0" in data else None,
     )
     try:
         sc.problem()  # validates the optimal-control statement now, not at solve time
@@ -289,49 +279,28 @@ def scenario_from_dict(name: str, data: dict[str, Any], src: str = "<dict>") -> 
     return sc
 
 
+@errors_as(ScenarioError)
 def load_file(path: str | FsPath) -> Scenario:
     """A scenario from a TOML file (its name is the file's stem)."""
     p = FsPath(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ScenarioError(f"scenario file {str(p)!r} does not exist") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{p}: not valid TOML: {err}") from None
-    except UnicodeDecodeError as err:
-        raise ScenarioError(f"{p}: not a UTF-8 text file: {err}") from None
-    except OSError as err:
-        raise ScenarioError(f"scenario file {str(p)!r} cannot be read: {err.strerror or err}") from None
-    return scenario_from_dict(p.stem, data, str(p))
+    return scenario_from_dict(p.stem, read_toml(p, "scenario file"), str(p))
 
 
 def registry() -> dict[str, Scenario]:
     """All built-in scenarios by name (a fresh dict each call)."""
-    out: dict[str, Scenario] = {}
-    for entry in sorted(resources.files("scenarios").joinpath("data").iterdir(), key=lambda e: e.name):
-        if entry.name.endswith(".toml"):
-            name = entry.name[: -len(".toml")]
-            data = tomllib.loads(entry.read_text(encoding="utf-8"))
-            out[name] = scenario_from_dict(name, data, f"scenarios/data/{entry.name}")
-    return out
+    return {name: get(name) for name in names()}
 
 
 def names() -> list[str]:
     """Names of the built-in scenarios, without loading them."""
-    return sorted(
-        e.name[: -len(".toml")] for e in resources.files("scenarios").joinpath("data").iterdir() if e.name.endswith(".toml")
-    )
+    return builtin_names(BUILTIN_FOLDER)
 
 
+@errors_as(ScenarioError)
 def get(name: str) -> Scenario:
     """The built-in scenario ``name``, or a scenario file's path; unknown names get
     a ScenarioError suggesting the closest names."""
     if name.endswith(".toml"):
         return load_file(name)
-    known = names()
-    if name not in known:
-        close = difflib.get_close_matches(name, known, n=3, cutoff=0.4)
-        hint = f"; did you mean {', '.join(close)}?" if close else ""
-        raise ScenarioError(f"unknown scenario {name!r}{hint} (known: {', '.join(known)})")
-    entry = resources.files("scenarios").joinpath("data", f"{name}.toml")
-    return scenario_from_dict(name, tomllib.loads(entry.read_text(encoding="utf-8")), f"scenarios/data/{name}.toml")
+    data, src = read_builtin(BUILTIN_FOLDER, name, "scenario")
+    return scenario_from_dict(name, data, src)

@@ -18,8 +18,9 @@ from typing import Any
 from models.swimmer import build_model
 from ocp.files import atomic_write_text, to_json
 from ocp.solution import Solution
-from ocp.solver import solve
+from scenarios.exit_codes import EXIT_OK
 from scenarios.registry import OcpSettings, Scenario, registry
+from scenarios.runner import solve_optimal_control
 
 REGRESSION_DIR = FsPath(__file__).resolve().parent.parent / "tests" / "regression"
 OBJECTIVE_RTOL: float = 1e-6
@@ -42,11 +43,7 @@ def compute(sc: Scenario) -> tuple[dict[str, Any], dict[str, Solution]]:
     sols: dict[str, Solution] = {}
     model = build_model(sc.params)
     for mode, settings in pinned_settings(sc).items():
-        init: Any = settings.start()
-        problem = sc.problem(settings, model=model)
-        if init == "explicit":
-            init = sc.explicit_solution(model)
-        sol = solve(problem, settings.grid, init=init, ipopt=sc.ipopt(settings))
+        sol = solve_optimal_control(sc, settings, model=model, fallback=False)  # the pinned start only
         sols[mode] = sol
         record["modes"][mode] = {
             "status": sol.status,
@@ -141,4 +138,4 @@ def run_regression(names: list[str] | None = None, update: bool = False) -> int:
             atomic_write_text(REGRESSION_DIR / f"{name}.json", to_json(new))
     if not names or longrange_regression.NAME in names:
         longrange_regression.run(update=update)
-    return 0
+    return EXIT_OK

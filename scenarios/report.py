@@ -9,7 +9,7 @@ from typing import Any
 
 from ocp.files import atomic_write_text
 from scenarios.longrange_report import is_longrange_summary, longrange_section
-from scenarios.sweep_report import readme_section as sweeps_readme_section
+from scenarios.sweep.report import readme_section as sweeps_readme_section
 
 
 def _f(v: Any, fmt: str = ".4g") -> str:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import glob
 import os
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 from typing import Any
@@ -116,6 +117,35 @@ def _figures(out: FsPath, sc: Scenario, sols: dict[str, Solution], gif: bool) ->
     return written
 
 
+def solve_optimal_control(
+    sc: Scenario,
+    settings: OcpSettings | None = None,
+    *,
+    model: SwimmerModel | None = None,
+    explicit: Solution | None = None,
+    init: str | Solution | None = None,
+    fallback: bool = True,
+    progress: bool | Callable[[dict[str, float]], None] | None = None,
+) -> Solution:
+    """The scenario's optimal control with its (or the given) settings: the Problem of the
+    settings on ``model`` (built when not given), solved from ``init`` (default: the settings'
+    start, ``OcpSettings.start()``; a Solution to continue from, e.g. a smaller tube's) on the
+    settings' grid with their Ipopt limits and solver, with mesh refinement to the verdict's
+    tolerance when the settings say ``refine``, falling back to the other starts when the
+    first fails (``fallback``), and judged (ocp.judge). ``explicit``: the explicit method's
+    Solution (the "explicit" start and the field-bound hint); run with the scenario's
+    stopping rules when the start is "explicit" and none is given."""
+    settings = sc.ocp if settings is None else settings
+    model = build_model(sc.params) if model is None else model
+    problem = sc.problem(settings, model=model)
+    start = settings.start() if init is None else init
+    if explicit is None and isinstance(start, str) and start == "explicit":
+        explicit = sc.explicit_solution(model)
+    refine_um = problem.resim_tolerance_um if settings.refine else None
+    return solve(problem, settings.grid, init=start, ipopt=sc.ipopt(settings), progress=progress, fallback=fallback,
+                 explicit=explicit, refine=refine_um, solver=settings.solver)
+
+
 def _log_verdict(log: Any, name: str, label: str, sol: Solution) -> None:
     log(f"[{name}] {label} verdict: {sol.verdict}")
     warning = sol.stats.get("open_loop_warning")
@@ -153,7 +183,7 @@ def solve_scenario(
     """
     settings = sc.ocp if settings is None else settings
     model: SwimmerModel = build_model(sc.params)
-    problem = sc.problem(settings, model=model)
+    sc.problem(settings, model=model)  # bad input: before any work
     result = RunResult(sc.name, out_root / sc.name, {})
     sols: dict[str, Solution] = {}
     summary: dict[str, Any] = {
@@ -169,7 +199,7 @@ def solve_scenario(
         run.enter("explicit method")
         sols["explicit"] = result.explicit = _explicit(sc, model, run, log)
         run.enter("optimal control")
-        oc = _optimal_control(sc, problem, settings, sols["explicit"], progress, log)
+        oc = _optimal_control(sc, model, settings, sols["explicit"], progress, log)
         sols["ocp"] = result.ocp = oc
         summary["methods"]["ocp"] = oc.summary()
         summary["files"]["ocp"] = _save_method(run.dir, "ocp", oc)
@@ -198,17 +228,17 @@ def _explicit(sc: Scenario, model: SwimmerModel, run: Any, log: Any) -> Solution
     return ex
 
 
-def _optimal_control(sc: Scenario, problem: Any, settings: OcpSettings, ex: Solution, progress: bool, log: Any) -> Solution:
+def _optimal_control(sc: Scenario, model: SwimmerModel, settings: OcpSettings, ex: Solution, progress: bool,
+                     log: Any) -> Solution:
     """The optimal control from the scenario's start (falling back to the others), judged."""
     g = settings.grid
+    problem = sc.problem(settings, model=model)
     log(
         f"[{sc.name}] optimal control: mode {problem.mode}, N = {g.N}, {g.scheme} degree {g.degree}, "
         f"{g.elements} elements/interval, init {settings.start()}"
         + (f", mesh refinement to {problem.resim_tolerance_um:.3g} um" if settings.refine else "") + " ..."
     )
-    refine_um = problem.resim_tolerance_um if settings.refine else None
-    oc = solve(problem, g, init=settings.start(), ipopt=sc.ipopt(settings), progress=progress, fallback=True, explicit=ex,
-               refine=refine_um, solver=settings.solver)
+    oc = solve_optimal_control(sc, settings, model=model, explicit=ex, progress=progress)
     if oc.status == INTERRUPTED_STATUS:
         return oc
     won = oc.stats.get("init")
@@ -237,7 +267,7 @@ def compare_scenario(sc: Scenario, out_root: FsPath, progress: bool = True, log:
     rows computed so far are saved with ``"status": "interrupted"`` (no figures) and the
     returned table has ``"interrupted": True``.
     """
-    base = sc.ocp
+    base = sc.ocp.with_overrides(refine=False)  # every row on the scenario's grid as it is
     runs: list[tuple[str, OcpSettings]] = [
         ("exact", base.with_overrides(mode="exact")),
         ("penalty", base.with_overrides(mode="penalty")),
@@ -245,7 +275,8 @@ def compare_scenario(sc: Scenario, out_root: FsPath, progress: bool = True, log:
     eps_list = sorted(sc.compare_eps_um)
     runs += [(f"tube eps={e:g}", base.with_overrides(mode="tube", eps_um=e)) for e in eps_list]
     model = build_model(sc.params)
-    problems = {label: sc.problem(settings, model=model) for label, settings in runs}  # bad input: before any work
+    for _, settings in runs:  # bad input: before any work
+        sc.problem(settings, model=model)
     rows: dict[str, dict[str, Any]] = {}
     sols: dict[str, Solution] = {}
     table: dict[str, Any] = {"scenario": sc.name, "status": "completed", "rows": rows, "versions": versions()}
@@ -257,11 +288,9 @@ def compare_scenario(sc: Scenario, out_root: FsPath, progress: bool = True, log:
         previous_tube: Solution | None = None
         for label, settings in progress_bar(runs, len(runs), f"[{sc.name}] compare", enabled=progress):
             run.enter(label)
-            init: Any = settings.start()
-            if label.startswith("tube") and previous_tube is not None:
-                # continuation in ε: the optimum of the next smaller tube is feasible here
-                init = previous_tube
-            sol = solve(problems[label], settings.grid, init=init, ipopt=sc.ipopt(settings), fallback=True, explicit=ex)
+            # continuation in ε: the optimum of the next smaller tube is feasible here
+            init = previous_tube if label.startswith("tube") else None
+            sol = solve_optimal_control(sc, settings, model=model, explicit=ex, init=init)
             sols[label] = sol
             rows[label] = sol.summary()
             rows[label]["attempts"] = sol.stats.get("attempts")

@@ -8,10 +8,11 @@ closest allowed ones.
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import math
 import tomllib
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from importlib import resources
 from pathlib import Path as FsPath
 from typing import Any
@@ -24,6 +25,18 @@ CLOSE_CUTOFF: float = 0.5
 
 class SpecError(ValueError):
     """A file, key or value that cannot be used; the message says which and why."""
+
+
+@contextlib.contextmanager
+def errors_as(error: type[SpecError]) -> Iterator[None]:
+    """Within the block (or the decorated function), a SpecError of these helpers is raised
+    again as ``error`` (a loader's own subclass of SpecError), with the same message."""
+    try:
+        yield
+    except error:
+        raise
+    except SpecError as err:
+        raise error(str(err)) from None
 
 
 def suggestion(name: str, known: Iterable[str]) -> str:
@@ -130,6 +143,7 @@ __all__ = [
     "boolean",
     "builtin_names",
     "check_keys",
+    "errors_as",
     "integer",
     "number",
     "parse_toml",

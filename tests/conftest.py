@@ -1,5 +1,6 @@
 """Shared fixtures: the paper's swimmer (built once per test session), the slow test line,
-a small scenario file, and an empty compile cache for the session (as on a fresh clone)."""
+a small scenario file, sweep files and the check that a sweep's tables are whole, and an
+empty compile cache for the session (as on a fresh clone)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import math
 from collections.abc import Callable
 from pathlib import Path as FsPath
 
+import numpy as np
+import pandas as pd
 import pytest
 
 from models import SwimmerParams, build_model
@@ -14,6 +17,7 @@ from models.swimmer import SwimmerModel
 from ocp.jit import CACHE_ENV as JIT_CACHE_ENV
 from ocp.paths import Line, SpeedProfile
 from ocp.problem import Problem
+from scenarios.sweep import TABLE_CSV, TABLE_PARQUET
 
 LINE_SPEED_ELL_PER_TAU: float = 0.002
 """Mean speed of the test line (ℓ/τ): slow enough for the explicit method to complete."""
@@ -102,3 +106,33 @@ def scenario_file(tmp_path: FsPath) -> Callable[..., FsPath]:
 def short_circle_toml() -> str:
     """The text of SHORT_CIRCLE_TOML (edit it with str.replace for the bad-file cases)."""
     return SHORT_CIRCLE_TOML
+
+
+@pytest.fixture
+def sweep_file(tmp_path: FsPath) -> Callable[[str, str], FsPath]:
+    """``sweep_file(name, text)``: the sweep file tmp_path/NAME.toml holding ``text``."""
+
+    def write(name: str, text: str) -> FsPath:
+        p = tmp_path / f"{name}.toml"
+        p.write_text(text, encoding="utf-8")
+        return p
+
+    return write
+
+
+@pytest.fixture(scope="session")
+def whole_table() -> Callable[[FsPath], pd.DataFrame]:
+    """``whole_table(folder)``: a sweep folder's table.parquet, after checking that both
+    tables parse and hold the same rows, one per key, and that no partial file is left."""
+
+    def check(folder: FsPath) -> pd.DataFrame:
+        leftovers = [f.name for f in folder.iterdir() if f.name.startswith(".")]
+        assert not leftovers, f"partial files left: {leftovers}"
+        pq = pd.read_parquet(folder / TABLE_PARQUET)
+        csv = pd.read_csv(folder / TABLE_CSV, dtype={"key": str})
+        assert list(pq["key"]) == list(csv["key"])
+        assert pq["key"].is_unique
+        np.testing.assert_allclose(pq["wall_time_s"].to_numpy(float), csv["wall_time_s"].to_numpy(float), rtol=1e-15)
+        return pq
+
+    return check

@@ -102,3 +102,25 @@ def test_saved_resimulation_agrees_with_the_summary(line_run) -> None:
     # the re-simulation starts where the plan starts and runs over the same horizon
     np.testing.assert_allclose(rs.Z[0], plan.Z[0], rtol=0, atol=1e-12)
     assert rs.t[-1] == pytest.approx(plan.t[-1], rel=1e-12)
+
+
+def test_solve_optimal_control_is_the_direct_solve(scenario_file) -> None:
+    """The one "scenario -> solve" against ocp.solver.solve called directly as the regression
+    record was computed before it existed (the Problem of the settings, the explicit method's
+    Solution with the scenario's stopping rules as the start, no fallback, no refinement):
+    the same NLP from the same start, so the same iterations and objective; with refinement
+    the tolerance is the scenario's verdict tolerance."""
+    from ocp.solver import solve
+    from scenarios.registry import load_file
+    from scenarios.runner import solve_optimal_control
+
+    sc = load_file(scenario_file())
+    settings = sc.ocp.with_overrides(refine=False, init="explicit")
+    sol = solve_optimal_control(sc, settings, fallback=False)
+    direct = solve(sc.problem(settings), settings.grid, init=sc.explicit_solution(), ipopt=sc.ipopt(settings))
+    assert sol.status == direct.status and sol.success
+    assert sol.stats["iterations"] == direct.stats["iterations"]
+    assert sol.stats["objective"] == pytest.approx(direct.stats["objective"], rel=1e-12)
+    assert sol.stats["init"] == "explicit" and "refine" not in sol.stats
+    refined = solve_optimal_control(sc, settings.with_overrides(refine=True))
+    assert refined.stats["refine"]["tol_um"] == pytest.approx(sc.problem(settings).resim_tolerance_um, rel=1e-15)

@@ -168,3 +168,16 @@ def test_cli_help_everywhere() -> None:
         proc = subprocess.run([sys.executable, "-m", "scenarios", *argv], capture_output=True, text=True, timeout=60)
         assert proc.returncode == 0
         assert "usage" in proc.stdout
+
+
+def test_scenario_error_is_a_spec_error_and_offers_close_keys(scenario_file, short_circle_toml: str) -> None:
+    """The loader's errors are the house's TOML errors (scenarios.specs: a ValueError), and an
+    unknown key comes with the closest allowed ones."""
+    from scenarios.specs import SpecError
+
+    with pytest.raises(ScenarioError) as err:
+        load_file(scenario_file(short_circle_toml.replace("N = 6", "Nn = 6")))
+    assert isinstance(err.value, SpecError)
+    assert "did you mean N" in str(err.value) and "[ocp]" in str(err.value)
+    with pytest.raises(ScenarioError, match="did you mean T_s"):
+        load_file(scenario_file(short_circle_toml.replace("T_s = 1.5e-4", "T_s = 1.5e-4\nT_S = 1.0")))

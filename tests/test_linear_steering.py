@@ -1,4 +1,5 @@
-"""Tests of ocp.linear: Kalman test, minimum-energy steering (cvxpy), nonlinear check.
+"""Tests of ocp.linear_steering: minimum-energy steering (cvxpy), nonlinear check (the Kalman
+test across α0 is in tests/test_controllability.py).
 
 Units: physical at the public boundary (μm, s, mT, mT²·s); the reference computations
 below work in the model's nondimensional units (ℓ, τ, H₀) and convert.
@@ -15,7 +16,7 @@ import pytest
 from models.linearize import linearise
 from models.params import AlignedRestWarning, SwimmerParams
 from models.swimmer import build_model
-from ocp import linear as L
+from ocp import linear_steering as L
 
 HORIZON_TAU: float = 10.0
 """Steering horizon in τ (≈ 0.15 ms): many relaxation times (0.04–0.18 τ) long."""
@@ -70,18 +71,6 @@ def _closed_form_zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray
     Ad = np.block([[I3, C @ Qi @ (eQ - I2)], [np.zeros((2, 3)), eQ]])
     S = np.block([[h * I3, C @ Qi @ (Qi @ (eQ - I2) - h * I2)], [np.zeros((2, 3)), Qi @ (eQ - I2)]])
     return Ad, S @ B
-
-
-def _paper_subdeterminant(alpha0: float, p: SwimmerParams) -> float:
-    """Equation (determinant_sub) of the paper, in the model's units (ℓ = η = κ = 1)."""
-    xi = p.drag_ratio
-    eta = 1.0
-    M3 = p.magnetization_nd[2]
-    Xi = eta**2 + 19 * eta * xi + 7 * xi**2 - (eta**2 - 8 * eta * xi + 7 * xi**2) * math.cos(2 * alpha0)
-    num = 108 * M3**2 * (-9 * eta * xi * (19 * eta + 54 * xi) * math.cos(alpha0) - 2 * Xi * (eta + 2 * xi))
-    num *= math.sin(alpha0) ** 3
-    den = eta**2 * (eta**2 + 34 * eta * xi + 28 * xi**2 - (eta**2 - 11 * eta * xi + 28 * xi**2) * math.cos(2 * alpha0)) ** 2
-    return num / den
 
 
 # --- the discrete QP ---------------------------------------------------------------------
@@ -185,23 +174,6 @@ def test_alpha0_zero_axis_target_unreachable(straight):
     ok = L.steer_min_energy(lin, (0.0, 0.1), T_s, N_INTERVALS)
     assert ok.status == "optimal", ok.message
     assert ok.energy_mT2_s == pytest.approx(ok.gramian_energy_mT2_s, rel=ENERGY_RTOL)
-
-
-def test_kalman_rank_two_for_bent_and_deficient_for_straight():
-    bent_angles = np.array([-3.0, -2.0, -1.7872722, -1.0, -0.3, -1e-3, 1e-3, 0.3, math.pi / 4, 1.7872722, 2.5, 3.1])
-    sweep = L.kalman_sweep(np.concatenate([bent_angles, [0.0]]))
-    # Truth: Theorem 3 of the paper (α0 ≠ 0 ⇒ Π₂ rank 2) and its Remark (α0 = 0 ⇒ rank < 2).
-    assert np.all(sweep.rank[:-1] == 2)
-    assert sweep.rank[-1] < 2
-    # Independent check of the Kalman data: the paper's closed-form determinant of its 2×2
-    # sub-block (first columns of B and AB). The model's elastic sign is the physical one,
-    # opposite to the paper's literal Y (models/swimmer.py), which flips A and so this
-    # determinant. Agreement to 1e-9 of the determinant's scale over the sweep (it vanishes
-    # at ±1.787 rad, where only an absolute comparison makes sense): round-off through A·B.
-    p = _paper(math.pi / 4)
-    refs = np.array([-_paper_subdeterminant(float(a), p) for a in bent_angles])
-    assert np.allclose(sweep.sub_determinant[:-1], refs, rtol=1e-9, atol=1e-9 * np.abs(refs).max())
-    assert sweep.sub_determinant[-1] == 0.0
 
 
 # --- the nonlinear model -------------------------------------------------------------------

@@ -5,7 +5,7 @@ A sweep file is TOML::
     description = "Energy against the rest angle, four scenarios"
     base = ["line", "circle"]          # one scenario (name or .toml path, relative to this
                                        # file) or a list: the "scenario" axis
-    compute = ["explicit", "ocp"]      # cell kinds (scenarios.sweep_cells.KINDS)
+    compute = ["explicit", "ocp"]      # cell kinds (scenarios.sweep.cells.KINDS)
 
     [set]                              # overrides applied to every cell
     "ocp.N" = 40
@@ -32,18 +32,17 @@ and exclude in degrees.
 Every cell is validated before anything runs; an error (a :class:`SweepSpecError`, a
 ValueError) names the file, the key and the value. Each cell is keyed by a hash of its
 resolved data, the kinds it computes, the package's version and the cell code's version
-(:data:`scenarios.sweep_cells.CELL_CODE_VERSION`).
+(:data:`scenarios.sweep.cells.CELL_CODE_VERSION`). The file is read and its numbers, keys and
+names checked through :mod:`scenarios.specs`.
 """
 
 from __future__ import annotations
 
 import copy
-import difflib
 import hashlib
 import itertools
 import json
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from importlib import metadata, resources
@@ -54,7 +53,18 @@ from typing import Any
 from models.params import SwimmerParams
 from ocp.explicit import ExplicitOptions
 from scenarios import registry
-from scenarios.sweep_cells import CELL_CODE_VERSION, KINDS, CellContext, CellKind
+from scenarios.specs import (
+    SpecError,
+    builtin_names as builtin_toml_names,
+    check_keys,
+    errors_as,
+    integer,
+    number,
+    read_builtin,
+    read_toml,
+    suggestion,
+)
+from scenarios.sweep.cells import CELL_CODE_VERSION, KINDS, CellContext, CellKind
 
 PACKAGE: str = "microswimmer-ocp"
 """The distribution whose version enters every cell's key."""
@@ -87,7 +97,7 @@ _TABLE_FIELDS: Mapping[str, frozenset[str]] = MappingProxyType(
 )
 
 
-class SweepSpecError(ValueError):
+class SweepSpecError(SpecError):
     """A sweep file that cannot be run; the message names the file, key and value."""
 
 
@@ -222,34 +232,68 @@ def _check_key(src: str, where: str, key: str, kind_tables: frozenset[str]) -> N
         if len(parts) != 2:
             raise SweepSpecError(f"{src}: [{where}] {key!r} must be {top}.FIELD")
         if parts[1] not in _TABLE_FIELDS[top]:
-            close = difflib.get_close_matches(parts[1], sorted(_TABLE_FIELDS[top]), n=3, cutoff=0.5)
-            hint = f"; did you mean {', '.join(f'{top}.{c}' for c in close)}?" if close else ""
+            hint = suggestion(key, (f"{top}.{f}" for f in _TABLE_FIELDS[top]))
             raise SweepSpecError(
                 f"{src}: [{where}] unknown key {key!r}{hint} (fields of {top}: {', '.join(sorted(_TABLE_FIELDS[top]))})"
             )
         return
     known = sorted(_SCALAR_TOP | set(_TABLE_FIELDS) | {"path"} | set(kind_tables))
-    raise SweepSpecError(f"{src}: [{where}] unknown key {key!r} (its first part must be one of {', '.join(known)})")
+    raise SweepSpecError(f"{src}: [{where}] unknown key {key!r}{suggestion(top, known)} "
+                         f"(its first part must be one of {', '.join(known)})")
 
 
-def _number(src: str, where: str, name: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise SweepSpecError(f"{src}: [{where}] {name} must be a finite number, got {v!r}")
-    return float(v)
+def _range_by_step(src: str, key: str, start: float, stop: float, spec: dict[str, Any], spacing: str) -> tuple[list[float], float]:
+    """start, start + step, …, stop (a whole number of steps); and the spacing of the points."""
+    if spacing != "linear":
+        raise SweepSpecError(f"{src}: axis {key!r}: 'step' goes with linear spacing, got spacing = {spacing!r}")
+    step = number(src, f"axis {key!r}: step", spec["step"])
+    if step == 0 or (stop - start) * step < 0:
+        raise SweepSpecError(f"{src}: axis {key!r}: step = {step!r} does not lead from start = {start!r} to stop = {stop!r}")
+    n_steps = (stop - start) / step
+    k = round(n_steps)
+    if abs(n_steps - k) > RANGE_REL_TOL * max(1.0, abs(n_steps)):
+        raise SweepSpecError(f"{src}: axis {key!r}: stop - start = {stop - start!r} is not a whole number of steps of {step!r}")
+    return [start + i * step for i in range(k + 1)], abs(step)
+
+
+def _range_by_num(src: str, key: str, start: float, stop: float, spec: dict[str, Any], spacing: str) -> tuple[list[float], float]:
+    """``num`` points from start to stop, linearly or logarithmically spaced; and their spacing."""
+    num = integer(src, f"axis {key!r}: num", spec["num"], minimum=1)
+    if num == 1 and start != stop:
+        raise SweepSpecError(f"{src}: axis {key!r}: num = 1 needs start = stop, got {start!r} and {stop!r}")
+    end = [stop] if num > 1 else []
+    if spacing == "log":
+        if start <= 0 or stop <= 0:
+            raise SweepSpecError(f"{src}: axis {key!r}: log spacing needs positive start and stop, got {start!r}, {stop!r}")
+        la, lb = math.log(start), math.log(stop)
+        values = [start] + [math.exp(la + (lb - la) * i / (num - 1)) for i in range(1, num - 1)] + end
+    else:
+        values = [start] + [start + (stop - start) * i / (num - 1) for i in range(1, num - 1)] + end
+    return values, abs(stop - start) / max(num - 1, 1)
+
+
+def _excluded(src: str, key: str, values: list[float], scale: float, exclude: Any) -> list[float]:
+    """``values`` without the points of ``exclude`` (each must be one, to RANGE_REL_TOL)."""
+    if not isinstance(exclude, list):
+        raise SweepSpecError(f"{src}: axis {key!r}: exclude must be a list, got {exclude!r}")
+    tol = RANGE_REL_TOL * max(scale, max((abs(v) for v in values), default=1.0))
+    for e in exclude:
+        ev = number(src, f"axis {key!r}: exclude", e)
+        if not any(abs(v - ev) <= tol for v in values):
+            raise SweepSpecError(f"{src}: axis {key!r}: excluded value {e!r} is not a point of the range")
+        values = [v for v in values if abs(v - ev) > tol]
+    return values
 
 
 def _expand_range(src: str, key: str, spec: dict[str, Any]) -> tuple[float, ...]:
-    where = f"axes] [{key!r}"
-    unknown = set(spec) - RANGE_KEYS
-    if unknown:
-        raise SweepSpecError(f"{src}: axis {key!r}: unknown range key(s) {sorted(unknown)}; allowed: {sorted(RANGE_KEYS)}")
+    """The values of a range table (see the module docstring), in radians for unit = "deg"."""
+    check_keys(src, f'axes."{key}"', spec, RANGE_KEYS)
     for req in ("start", "stop"):
         if req not in spec:
             raise SweepSpecError(f"{src}: axis {key!r}: a range needs {req!r}")
-    start = _number(src, where, "start", spec["start"])
-    stop = _number(src, where, "stop", spec["stop"])
-    has_step, has_num = "step" in spec, "num" in spec
-    if has_step == has_num:
+    start = number(src, f"axis {key!r}: start", spec["start"])
+    stop = number(src, f"axis {key!r}: stop", spec["stop"])
+    if ("step" in spec) == ("num" in spec):
         raise SweepSpecError(f"{src}: axis {key!r}: give exactly one of 'step' and 'num', got {sorted(set(spec) & {'step', 'num'})}")
     spacing = spec.get("spacing", "linear")
     if spacing not in SPACINGS:
@@ -259,44 +303,9 @@ def _expand_range(src: str, key: str, spec: dict[str, Any]) -> tuple[float, ...]
         raise SweepSpecError(f"{src}: axis {key!r}: unit must be 'deg' or 'rad', got {unit!r}")
     if unit and not key.endswith("_rad"):
         raise SweepSpecError(f"{src}: axis {key!r}: 'unit' is only for keys ending in _rad, got unit = {unit!r}")
-    if has_step:
-        if spacing != "linear":
-            raise SweepSpecError(f"{src}: axis {key!r}: 'step' goes with linear spacing, got spacing = {spacing!r}")
-        step = _number(src, where, "step", spec["step"])
-        if step == 0 or (stop - start) * step < 0:
-            raise SweepSpecError(f"{src}: axis {key!r}: step = {step!r} does not lead from start = {start!r} to stop = {stop!r}")
-        n_steps = (stop - start) / step
-        k = round(n_steps)
-        if abs(n_steps - k) > RANGE_REL_TOL * max(1.0, abs(n_steps)):
-            raise SweepSpecError(
-                f"{src}: axis {key!r}: stop - start = {stop - start!r} is not a whole number of steps of {step!r}"
-            )
-        values = [start + i * step for i in range(k + 1)]
-        scale = abs(step)
-    else:
-        num = spec["num"]
-        if isinstance(num, bool) or not isinstance(num, int) or num < 1:
-            raise SweepSpecError(f"{src}: axis {key!r}: num must be a positive integer, got {num!r}")
-        if num == 1 and start != stop:
-            raise SweepSpecError(f"{src}: axis {key!r}: num = 1 needs start = stop, got {start!r} and {stop!r}")
-        if spacing == "log":
-            if start <= 0 or stop <= 0:
-                raise SweepSpecError(f"{src}: axis {key!r}: log spacing needs positive start and stop, got {start!r}, {stop!r}")
-            la, lb = math.log(start), math.log(stop)
-            values = [start] + [math.exp(la + (lb - la) * i / (num - 1)) for i in range(1, num - 1)] + ([stop] if num > 1 else [])
-        else:
-            values = [start] + [start + (stop - start) * i / (num - 1) for i in range(1, num - 1)] + ([stop] if num > 1 else [])
-        scale = abs(stop - start) / max(num - 1, 1)
-    exclude = spec.get("exclude", [])
-    if not isinstance(exclude, list):
-        raise SweepSpecError(f"{src}: axis {key!r}: exclude must be a list, got {exclude!r}")
-    tol = RANGE_REL_TOL * max(scale, max((abs(v) for v in values), default=1.0))
-    for e in exclude:
-        ev = _number(src, where, "exclude", e)
-        hits = [v for v in values if abs(v - ev) <= tol]
-        if not hits:
-            raise SweepSpecError(f"{src}: axis {key!r}: excluded value {e!r} is not a point of the range")
-        values = [v for v in values if abs(v - ev) > tol]
+    points = _range_by_step if "step" in spec else _range_by_num
+    values, scale = points(src, key, start, stop, spec, spacing)
+    values = _excluded(src, key, values, scale, spec.get("exclude", []))
     if unit == "deg":
         values = [math.radians(v) for v in values]
     if not values:
@@ -321,13 +330,14 @@ def _axis_values(src: str, key: str, value: Any) -> tuple[Any, ...]:
     return tuple(tuple(v) if isinstance(v, list) else v for v in value)
 
 
-def _plain(v: Any) -> Any:
+def plain_value(v: Any) -> Any:
+    """An axis value as the scenario data holds it (tuples, from list-valued axes, as lists)."""
     return list(v) if isinstance(v, tuple) else v
 
 
 def apply_override(data: dict[str, Any], key: str, value: Any) -> None:
     """Set the dotted ``key`` of a scenario's data to ``value`` (in place)."""
-    value = _plain(value)
+    value = plain_value(value)
     if key == ALPHA0_KEY:
         swimmer = data.setdefault("swimmer", {})
         if not isinstance(swimmer, dict):
@@ -356,9 +366,7 @@ def _kind_list(src: str, value: Any) -> tuple[CellKind, ...]:
     out: list[CellKind] = []
     for k in value:
         if not isinstance(k, str) or k not in KINDS:
-            close = difflib.get_close_matches(str(k), list(KINDS), n=2, cutoff=0.5)
-            hint = f"; did you mean {', '.join(close)}?" if close else ""
-            raise SweepSpecError(f"{src}: compute: unknown kind {k!r}{hint} (known: {', '.join(KINDS)})")
+            raise SweepSpecError(f"{src}: compute: unknown kind {k!r}{suggestion(str(k), KINDS)} (known: {', '.join(KINDS)})")
         if KINDS[k] in out:
             raise SweepSpecError(f"{src}: compute: kind {k!r} appears twice")
         out.append(KINDS[k])
@@ -369,27 +377,19 @@ def _load_base(src: str, folder: FsPath, name: Any) -> tuple[str, dict[str, Any]
     """(scenario name, its file's data, where it came from) of a base entry."""
     if not isinstance(name, str) or not name:
         raise SweepSpecError(f"{src}: base entries must be scenario names or .toml paths, got {name!r}")
-    if name.endswith(".toml"):
-        p = FsPath(name) if FsPath(name).is_absolute() else folder / name
-        try:
-            return p.stem, tomllib.loads(p.read_text(encoding="utf-8")), str(p)
-        except FileNotFoundError:
-            raise SweepSpecError(f"{src}: base scenario file {str(p)!r} does not exist") from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-            raise SweepSpecError(f"{src}: base scenario file {str(p)!r} is not valid TOML: {err}") from None
-    known = registry.names()
-    if name not in known:
-        close = difflib.get_close_matches(name, known, n=3, cutoff=0.4)
-        hint = f"; did you mean {', '.join(close)}?" if close else ""
-        raise SweepSpecError(f"{src}: base: unknown scenario {name!r}{hint} (known: {', '.join(known)})")
-    entry = resources.files("scenarios").joinpath("data", f"{name}.toml")
-    return name, tomllib.loads(entry.read_text(encoding="utf-8")), f"scenarios/data/{name}.toml"
+    try:
+        if name.endswith(".toml"):
+            p = FsPath(name) if FsPath(name).is_absolute() else folder / name
+            return p.stem, read_toml(p, "base scenario file"), str(p)
+        data, where = read_builtin(registry.BUILTIN_FOLDER, name, "scenario")
+    except SpecError as err:
+        raise SweepSpecError(f"{src}: base: {err}") from None
+    return name, data, where
 
 
 def builtin_names() -> list[str]:
     """Names of the built-in sweep files."""
-    folder = resources.files("scenarios").joinpath(BUILTIN_SWEEPS)
-    return sorted(e.name[: -len(".toml")] for e in folder.iterdir() if e.name.endswith(".toml"))
+    return builtin_toml_names(BUILTIN_SWEEPS)
 
 
 def resolve_spec_path(name_or_path: str) -> FsPath:
@@ -401,47 +401,40 @@ def resolve_spec_path(name_or_path: str) -> FsPath:
         return p
     known = builtin_names()
     if name_or_path not in known:
-        close = difflib.get_close_matches(name_or_path, known, n=3, cutoff=0.4)
-        hint = f"; did you mean {', '.join(close)}?" if close else ""
-        raise SweepSpecError(f"unknown sweep {name_or_path!r}{hint} (built in: {', '.join(known)}; or give a .toml path)")
-    return FsPath(str(resources.files("scenarios").joinpath(BUILTIN_SWEEPS, f"{name_or_path}.toml")))
+        raise SweepSpecError(f"unknown sweep {name_or_path!r}{suggestion(name_or_path, known)} "
+                             f"(built in: {', '.join(known)}; or give a .toml path)")
+    return FsPath(str(resources.files("scenarios").joinpath(*BUILTIN_SWEEPS.split("/"), f"{name_or_path}.toml")))
 
 
+@errors_as(SweepSpecError)
 def load_spec(name_or_path: str) -> SweepSpec:
     """Parse a sweep file and expand its cells (SweepSpecError on any bad entry)."""
     path = resolve_spec_path(name_or_path)
-    try:
-        text = path.read_text(encoding="utf-8")
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise SweepSpecError(f"{path}: not valid TOML: {err}") from None
-    except UnicodeDecodeError as err:
-        raise SweepSpecError(f"{path}: not a UTF-8 text file: {err}") from None
-    except OSError as err:
-        raise SweepSpecError(f"sweep file {str(path)!r} cannot be read: {err.strerror or err}") from None
-    return spec_from_dict(path.stem, raw, str(path), text, path.parent)
+    raw = read_toml(path, "sweep file")
+    return spec_from_dict(path.stem, raw, str(path), path.read_text(encoding="utf-8"), path.parent)
 
 
-def spec_from_dict(name: str, raw: dict[str, Any], src: str, text: str = "", folder: FsPath = FsPath(".")) -> SweepSpec:
-    """A :class:`SweepSpec` from the content of a sweep file."""
-    unknown = set(raw) - SPEC_KEYS
-    if unknown:
-        raise SweepSpecError(f"{src}: unknown key(s) {sorted(unknown)}; allowed: {sorted(SPEC_KEYS)}")
+def _bases(src: str, raw: dict[str, Any], folder: FsPath) -> list[tuple[str, dict[str, Any], str]]:
+    """The base entries: (scenario name, its file's data, where it came from), each once."""
     if "base" not in raw:
         raise SweepSpecError(f"{src}: missing required key 'base' (a scenario name, a .toml path, or a list of them)")
     bases_raw = raw["base"] if isinstance(raw["base"], list) else [raw["base"]]
     if not bases_raw:
         raise SweepSpecError(f"{src}: base is an empty list")
-    kinds = _kind_list(src, raw.get("compute", ["ocp"]))
-    kind_tables = frozenset(k.table for k in kinds if k.table)
     bases = [_load_base(src, folder, b) for b in bases_raw]
     names = [b[0] for b in bases]
     dup = [n for n in names if names.count(n) > 1]
     if dup:
         raise SweepSpecError(f"{src}: base: scenario {dup[0]!r} appears twice")
-    for table in ("set", "axes"):
-        if table in raw and not isinstance(raw[table], dict):
-            raise SweepSpecError(f"{src}: [{table}] must be a table, got {raw[table]!r}")
+    return bases
+
+
+def _overrides(src: str, raw: dict[str, Any], kinds: tuple[CellKind, ...]) -> tuple[list[tuple[str, Any]], list[Axis]]:
+    """The [set] overrides and the [axes], their keys checked (none both, none a column)."""
+    kind_tables = frozenset(k.table for k in kinds if k.table)
+    for name in ("set", "axes"):
+        if name in raw and not isinstance(raw[name], dict):
+            raise SweepSpecError(f"{src}: [{name}] must be a table, got {raw[name]!r}")
     fixed = _flatten(src, raw.get("set", {}), "set")
     for key, _ in fixed:
         _check_key(src, "set", key, kind_tables)
@@ -455,10 +448,12 @@ def spec_from_dict(name: str, raw: dict[str, Any], src: str, text: str = "", fol
     clash = [key for key, _ in (*fixed, *((a.key, None) for a in axes)) if key in columns]
     if clash:  # a kind's settings table shares its name with the kind's column prefix
         raise SweepSpecError(f"{src}: {clash[0]!r} is also a column of the table; it cannot be a setting")
-    figure = _figure_spec(src, raw.get("figure", {}), axes)
-    description = raw.get("description", "")
-    if not isinstance(description, str):
-        raise SweepSpecError(f"{src}: description must be a string, got {description!r}")
+    return fixed, axes
+
+
+def _expand_cells(src: str, bases: list[tuple[str, dict[str, Any], str]], kinds: tuple[CellKind, ...],
+                  fixed: list[tuple[str, Any]], axes: list[Axis]) -> list[Cell]:
+    """The outer product of the bases and the axes, the overrides applied, each cell keyed."""
     version = package_version()
     kind_names = tuple(k.name for k in kinds)
     cells: list[Cell] = []
@@ -470,21 +465,35 @@ def spec_from_dict(name: str, raw: dict[str, Any], src: str, text: str = "", fol
                 try:
                     apply_override(data, key, value)
                 except SweepSpecError as err:
-                    raise SweepSpecError(f"{src}: {key!r} = {_plain(value)!r} on {base_src}: {err}") from None
+                    raise SweepSpecError(f"{src}: {key!r} = {plain_value(value)!r} on {base_src}: {err}") from None
             cells.append(
                 Cell(len(cells), cell_key(base_name, data, kind_names, version), base_name, assignments, canonical_json(data))
             )
+    return cells
+
+
+@errors_as(SweepSpecError)
+def spec_from_dict(name: str, raw: dict[str, Any], src: str, text: str = "", folder: FsPath = FsPath(".")) -> SweepSpec:
+    """A :class:`SweepSpec` from the content of a sweep file."""
+    check_keys(src, "", raw, SPEC_KEYS)
+    kinds = _kind_list(src, raw.get("compute", ["ocp"]))
+    bases = _bases(src, raw, folder)
+    fixed, axes = _overrides(src, raw, kinds)
+    figure = _figure_spec(src, raw.get("figure", {}), axes)
+    description = raw.get("description", "")
+    if not isinstance(description, str):
+        raise SweepSpecError(f"{src}: description must be a string, got {description!r}")
     return SweepSpec(
         name=name,
         description=description,
         source=src,
         text=text,
-        bases=tuple(names),
+        bases=tuple(b[0] for b in bases),
         base_data=tuple(canonical_json(b[1]) for b in bases),
         kinds=kinds,
         fixed=tuple(fixed),
         axes=tuple(axes),
-        cells=tuple(cells),
+        cells=tuple(_expand_cells(src, bases, kinds, fixed, axes)),
         figure=figure,
     )
 
@@ -493,9 +502,7 @@ def _figure_spec(src: str, table: Any, axes: list[Axis]) -> FigureSpec:
     """The [figure] table, checked against the axes (SweepSpecError naming the key)."""
     if not isinstance(table, dict):
         raise SweepSpecError(f"{src}: [figure] must be a table, got {table!r}")
-    unknown = set(table) - FIGURE_KEYS
-    if unknown:
-        raise SweepSpecError(f"{src}: [figure] unknown key(s) {sorted(unknown)}; allowed: {sorted(FIGURE_KEYS)}")
+    check_keys(src, "figure", table, FIGURE_KEYS)
     if not table:
         return FigureSpec()
     keys = [a.key for a in axes]
@@ -540,7 +547,7 @@ def _culprit(spec: SweepSpec, cell: Cell) -> str:
         try:
             _check(spec, CellContext(cell.base, data, cell.base, kind_tables))
         except ValueError:
-            return f"{key!r} = {_plain(value)!r}"
+            return f"{key!r} = {plain_value(value)!r}"
     return ""
 
 

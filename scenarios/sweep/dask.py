@@ -1,10 +1,14 @@
 """The Dask side of a sweep: the local cluster, one task per cell, rows as they finish.
 
-Imported only when a sweep runs on Dask (a serial run does not load Dask).
+Imported only when a sweep runs on Dask (a serial run does not load Dask). The wait for
+finished cells looks at the stop flag (:mod:`ocp.interrupts`; the command line holds the
+guard, SIGINT and SIGTERM only set it) every POLL_S, so a stop request ends the run within
+a fraction of a second; the rows already on disk stay.
 """
 
 from __future__ import annotations
 
+import asyncio
 import importlib.util
 import logging
 import signal
@@ -19,9 +23,8 @@ import dask
 from distributed import Client, LocalCluster, WorkerPlugin, as_completed
 
 from ocp.interrupts import check_stop
-
-from scenarios.sweep import ClusterLost, Progress, RowSink
-from scenarios.sweep_cells import CellTask, failed_row, run_cell
+from scenarios.progress import CellCounts
+from scenarios.sweep.cells import CellTask, ClusterLost, RowSink, failed_row, run_cell
 
 CELL_WORKER_DEATHS: int = 3
 """A cell is recorded as failed once this many workers died while running it (local
@@ -57,6 +60,10 @@ within a second instead of 20 ms, and a worker's memory limit is enforced within
 instead of 0.1 s."""
 DASHBOARD_ADDRESS: str = ":8787"
 """The local cluster's dashboard (the next free port when taken)."""
+STOP_GRACE_S: float = 0.5
+"""After a stop request, how long the local cluster's workers may take to leave before they
+are killed (s). Dask's own close gives a worker 4 s to finish the cell it runs, a cell whose
+row would not be kept; this keeps the command's exit within ocp.interrupts.STOP_LATENCY_S."""
 
 
 class IgnoreSigint(WorkerPlugin):
@@ -98,6 +105,17 @@ def start_local_cluster(workers: int, worker_deaths: int = CELL_WORKER_DEATHS) -
     return cluster, client
 
 
+def stop_workers_now(cluster: LocalCluster, grace_s: float = STOP_GRACE_S) -> None:
+    """Close the local cluster's workers at once (each gets ``grace_s``, then is killed), so
+    that closing the cluster after a stop request does not wait for the cells they run."""
+
+    async def close_all() -> None:
+        await asyncio.gather(*(nanny.close(timeout=grace_s, reason="sweep-stopped") for nanny in list(cluster.workers.values())),
+                             return_exceptions=True)
+
+    cluster.sync(close_all)
+
+
 def dashboard_note(client: Any) -> str:
     """Where the dashboard is (it needs bokeh, which is not a dependency of this package)."""
     link = getattr(client, "dashboard_link", None)
@@ -106,7 +124,7 @@ def dashboard_note(client: Any) -> str:
     return f"dashboard {link}" if link else "no dashboard"
 
 
-def execute_dask(client: Any, tasks: Sequence[CellTask], sink: RowSink, progress: Progress, log: Callable[[str], None]) -> None:
+def execute_dask(client: Any, tasks: Sequence[CellTask], sink: RowSink, progress: CellCounts, log: Callable[[str], None]) -> None:
     """Submit one task per cell to ``client``'s cluster; each finished row goes to ``sink``
     as soon as it arrives (rows that finish together are passed together). A task whose
     workers died too often (KilledWorker) or that raised gives a failed row with the reason.

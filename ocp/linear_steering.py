@@ -1,4 +1,6 @@
-"""The linearised swimmer at rest: Π₂ Kalman test, minimum-energy steering, nonlinear check.
+"""Minimum-energy steering of the linearised swimmer at rest, and its check on the nonlinear
+model. (The linearisation itself, A, B and the Kalman rank rule, is :mod:`models.linearize`;
+the controllability study built on both is :mod:`ocp.controllability`.)
 
 Everything is built on :func:`models.linearize.linearise` (CasADi Jacobians of the one
 model at the equilibrium O = (0, 0, 0, rest angles), H = 0); A and B are never derived
@@ -23,15 +25,13 @@ and the least energy is δpᵀ W⁻¹ δp (the 1/h turns the sum of squares of t
 H_k into the energy Σ|H_k|² h). :func:`discrete_gramian` computes W by the Stein
 recursion P ← Ad P Adᵀ + Bd Bdᵀ, a code path independent of the convex solver.
 
-The Π₂ Kalman test (paper, Theorem 1): rank of the first two rows of K = (B, AB, …, A⁴B).
-The blocks A^k B scale like the relaxation rates (≈ 5–30 per τ) to the power k, so the
-columns of K are normalised to unit length first and a singular value of Π₂K counts as
-zero below KALMAN_RANK_RTOL·max(1, σ₁) (see :data:`models.linearize.KALMAN_RANK_RTOL`).
-For the Table values σ₂ ≈ 0.128·|α0| for small α0, computed accurately down to
-|α0| ~ 1e-12, while at α0 = 0 σ₂ is 0 (≈ 1e-17 when the rest frame is rotated, so the
-zero is not structural): with rtol = 1e-9, |α0| below ≈ 8e-9 rad is declared
-uncontrollable. The same tolerance decides the rank of the discrete Gramian (ratio of
-its singular values) before any steering problem is solved.
+The Π₂ Kalman test (paper, Theorem 1; :func:`models.linearize.pi2_rank`) counts a singular
+value of the column-normalised Π₂K as zero below KALMAN_RANK_RTOL·max(1, σ₁). For the Table
+values σ₂ ≈ 0.128·|α0| for small α0, computed accurately down to |α0| ~ 1e-12, while at
+α0 = 0 σ₂ is 0 (≈ 1e-17 when the rest frame is rotated, so the zero is not structural):
+with rtol = 1e-9, |α0| below ≈ 8e-9 rad is declared uncontrollable. The same tolerance
+decides the rank of the discrete Gramian (ratio of its singular values) before any steering
+problem is solved: an unreachable target is an :class:`UnreachableTargetError`.
 
 The convex problem is solved for the unit target δp/|δp| (and Hmax/|δp|) and scaled
 back: the problem is positively homogeneous in (δp, Hmax), and the solver's absolute
@@ -43,18 +43,19 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import cvxpy as cp
 import numpy as np
 import scipy.linalg
 
-from models.linearize import KALMAN_RANK_RTOL, Linearisation, kalman_matrix, linearise, pi2_rank
-from models.params import AlignedRestWarning, SwimmerParams
-from models.simulate import simulate_nd
-from models.swimmer import SwimmerModel, as_model, build_model
+from models.linearize import KALMAN_RANK_RTOL, Linearisation, linearise
+from models.params import SwimmerParams
+from models.swimmer import SwimmerModel, as_model
+from ocp.interrupts import check_stop
 from ocp.solution import D_along, Solution
+from ocp.verdict import resimulate_fields_nd
 
 SOLVER: str = "CLARABEL"
 """The conic solver behind cvxpy."""
@@ -71,63 +72,6 @@ component exceeds this fraction of |δp| (the same scale as the rank decision)."
 
 class UnreachableTargetError(ValueError):
     """The target has a component along a direction the linearised swimmer cannot reach."""
-
-
-# ---------------------------------------------------------------------------------------
-# the linearisation and the Kalman test
-# ---------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class KalmanSweep:
-    """The Π₂ Kalman test across rest angles α0 (last joint), rest angles otherwise fixed.
-
-    Attributes:
-        alpha0_rad: the rest angles tried (rad).
-        singular_values: (n, 2) singular values of Π₂K on unit-normalised columns of K
-            (dimensionless, see :data:`models.linearize.KALMAN_RANK_RTOL`).
-        rank: (n,) the rank decided with ``rtol``.
-        rtol: the relative tolerance used.
-        sub_determinant: (n,) det of the 2×2 block (first two entries of the first
-            columns of B and AB) used in the paper's proof, nondimensional (ℓ²/(τ³H₀²)).
-    """
-
-    alpha0_rad: np.ndarray
-    singular_values: np.ndarray
-    rank: np.ndarray
-    rtol: float
-    sub_determinant: np.ndarray
-
-
-def _with_alpha0(base: SwimmerParams, alpha0: float) -> SwimmerParams:
-    rests = (*base.rest_angles_rad[:-1], float(alpha0))
-    with warnings.catch_warnings():
-        # α0 = 0 is part of the sweep on purpose: its rank is the answer, not a warning.
-        warnings.simplefilter("ignore", AlignedRestWarning)
-        return replace(base, rest_angles_rad=rests)
-
-
-def kalman_sweep(
-    alpha0_rad: np.ndarray, base: SwimmerParams | None = None, rtol: float = KALMAN_RANK_RTOL
-) -> KalmanSweep:
-    """Π₂ rank and singular values at rest for each α0 (rad, in (−π, π)).
-
-    ``base`` (default: the paper's Table) supplies everything but the last rest angle.
-    """
-    a0 = np.atleast_1d(np.asarray(alpha0_rad, dtype=float))
-    bad = ~np.isfinite(a0) | (np.abs(a0) >= math.pi)
-    if np.any(bad):
-        raise ValueError(f"alpha0_rad must lie in (-pi, pi), got {a0[bad][0]!r}")
-    if not (isinstance(rtol, float) and 0.0 < rtol < 1.0):
-        raise ValueError(f"rtol must be a float in (0, 1), got {rtol!r}")
-    base = SwimmerParams.paper() if base is None else base
-    svs = np.zeros((a0.size, 2))
-    ranks = np.zeros(a0.size, dtype=int)
-    subdet = np.zeros(a0.size)
-    for i, a in enumerate(a0):
-        lin = linearise(build_model(_with_alpha0(base, a)))
-        ranks[i], svs[i] = pi2_rank(kalman_matrix(lin.A, lin.B), rtol)
-        AB = lin.A @ lin.B
-        subdet[i] = lin.B[0, 0] * AB[1, 0] - lin.B[1, 0] * AB[0, 0]
-    return KalmanSweep(a0, svs, ranks, rtol, subdet)
 
 
 # ---------------------------------------------------------------------------------------
@@ -313,6 +257,87 @@ def _unreachable_check(lin: Linearisation, W_nd: np.ndarray, unit: np.ndarray, t
     )
 
 
+@dataclass(frozen=True)
+class _Setup:
+    """A checked steering problem, discretised: the linearisation, the step and its ZOH
+    matrices, the discrete Gramian, the target (μm, and in ℓ with its norm and direction)."""
+
+    lin: Linearisation
+    T_s: float
+    N: int
+    h: float
+    Ad: np.ndarray
+    Bd: np.ndarray
+    W_nd: np.ndarray
+    target_um: np.ndarray
+    target_nd: np.ndarray
+    scale: float
+
+    @property
+    def unit(self) -> np.ndarray:
+        """δp/|δp| (nondimensional): the problem is solved for it and scaled back."""
+        return self.target_nd / self.scale
+
+
+def _setup(swimmer: SwimmerParams | SwimmerModel | Linearisation, target_um: Any, T_s: float, N: int) -> _Setup:
+    """Check the arguments, discretise, and reject an unreachable target before any solve."""
+    _check_horizon(T_s, N)
+    N = int(N)
+    tgt = _check_target(target_um)
+    lin = swimmer if isinstance(swimmer, Linearisation) else linearise(swimmer)
+    sc = lin.params.scales
+    T = T_s / sc.time_s
+    h = T / N
+    Ad, Bd = zoh(lin.A, lin.B, h)
+    W_nd = discrete_gramian_nd(lin.A, lin.B, T, N)
+    tgt_nd = tgt / sc.length_um
+    setup = _Setup(lin, float(T_s), N, h, Ad, Bd, W_nd, tgt, tgt_nd, float(np.linalg.norm(tgt_nd)))
+    _unreachable_check(lin, W_nd, setup.unit, tgt, T_s, N)
+    return setup
+
+
+def _dynamics(st: _Setup, X: cp.Variable, U: cp.Variable) -> list[Any]:
+    """From rest, the exact ZOH steps, the unit target at the end."""
+    return [X[0] == 0, X[1:] == X[:-1] @ st.Ad.T + U @ st.Bd.T, X[st.N, :2] == st.unit]
+
+
+def _solve_qp(st: _Setup, hmax_unit: float | None) -> tuple[str, str, float, int, cp.Variable, cp.Variable, cp.Problem]:
+    """The convex problem on the unit target (cvxpy, Clarabel): its status, the solver's
+    error text, wall time (s), iterations and the variables."""
+    X = cp.Variable((st.N + 1, st.lin.nx))
+    U = cp.Variable((st.N, 2))
+    cons = _dynamics(st, X, U)
+    if hmax_unit is not None:
+        cons.append(cp.norm(U, 2, axis=1) <= hmax_unit)
+    prob = cp.Problem(cp.Minimize(st.h * cp.sum_squares(U)), cons)
+    t0 = time.perf_counter()
+    try:
+        prob.solve(solver=SOLVER, tol_feas=SOLVER_TOL, tol_gap_abs=SOLVER_TOL, tol_gap_rel=SOLVER_TOL, max_iter=SOLVER_MAX_ITER)
+        raw, err = str(prob.status), ""
+    except cp.error.SolverError as exc:
+        raw, err = "solver_error", str(exc)
+    wall = time.perf_counter() - t0
+    iters = int(prob.solver_stats.num_iters) if prob.solver_stats and prob.solver_stats.num_iters is not None else -1
+    return raw, err, wall, iters, X, U, prob
+
+
+def _failure(st: _Setup, raw: str, err: str, Hmax_mT: float | None, peak_free_mT: float, common: dict[str, Any]) -> SteeringResult:
+    """The result of a steering problem the solver did not solve: "infeasible" or "solver_error"."""
+    nan_H = np.full((st.N, 2), np.nan)
+    nan_x = np.full((st.N + 1, st.lin.nx), np.nan)
+    if raw in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+        if Hmax_mT is not None:
+            msg = (
+                f"no field with |H| <= Hmax_mT={Hmax_mT:g} mT reaches target_um={tuple(float(v) for v in st.target_um)} "
+                f"in T={st.T_s:g} s (N={st.N}); the unbounded optimum peaks at {peak_free_mT:.4g} mT (solver status {raw})"
+            )
+        else:
+            msg = f"the solver reports the steering problem infeasible (status {raw}) although the Gramian is regular"
+        return SteeringResult("infeasible", False, msg, H_mT=nan_H, x_nd=nan_x, H_nd=nan_H, energy_mT2_s=float("nan"), **common)
+    msg = f"convex solve failed: status {raw}{': ' + err if err else ''}"
+    return SteeringResult("solver_error", False, msg, H_mT=nan_H, x_nd=nan_x, H_nd=nan_H, energy_mT2_s=float("nan"), **common)
+
+
 def steer_min_energy(
     swimmer: SwimmerParams | SwimmerModel | Linearisation,
     target_um: Any,
@@ -336,76 +361,27 @@ def steer_min_energy(
             its null direction (α0 = 0: the swimmer's axis), detected before any solve.
         ValueError: for bad arguments.
     """
-    _check_horizon(T_s, N)
-    N = int(N)
-    tgt = _check_target(target_um)
     if Hmax_mT is not None and not (
         isinstance(Hmax_mT, (int, float, np.floating)) and math.isfinite(Hmax_mT) and Hmax_mT > 0
     ):
         raise ValueError(f"Hmax_mT must be a positive number (mT) or None, got {Hmax_mT!r}")
-    lin = swimmer if isinstance(swimmer, Linearisation) else linearise(swimmer)
-    sc = lin.params.scales
-    T = T_s / sc.time_s
-    h = T / N
-    Ad, Bd = zoh(lin.A, lin.B, h)
-    W_nd = discrete_gramian_nd(lin.A, lin.B, T, N)
-    tgt_nd = tgt / sc.length_um
-    scale = float(np.linalg.norm(tgt_nd))
-    unit = tgt_nd / scale
-    _unreachable_check(lin, W_nd, unit, tgt, T_s, N)
-    gram_energy = gramian_energy_nd(W_nd, tgt_nd) * sc.energy_mT2_s
-    t_s = np.linspace(0.0, T_s, N + 1)
-
-    nx = lin.nx
-    X = cp.Variable((N + 1, nx))
-    U = cp.Variable((N, 2))
-    cons = [X[0] == 0, X[1:] == X[:-1] @ Ad.T + U @ Bd.T, X[N, :2] == unit]
-    hmax_unit = None
-    if Hmax_mT is not None:
-        hmax_unit = float(Hmax_mT) / sc.field_mT / scale
-        cons.append(cp.norm(U, 2, axis=1) <= hmax_unit)
-    prob = cp.Problem(cp.Minimize(h * cp.sum_squares(U)), cons)
-    t0 = time.perf_counter()
-    try:
-        prob.solve(
-            solver=SOLVER,
-            tol_feas=SOLVER_TOL,
-            tol_gap_abs=SOLVER_TOL,
-            tol_gap_rel=SOLVER_TOL,
-            max_iter=SOLVER_MAX_ITER,
-        )
-        raw = str(prob.status)
-        err = ""
-    except cp.error.SolverError as exc:
-        raw, err = "solver_error", str(exc)
-    wall = time.perf_counter() - t0
-    iters = int(prob.solver_stats.num_iters) if prob.solver_stats and prob.solver_stats.num_iters is not None else -1
-    nan_H = np.full((N, 2), np.nan)
-    nan_x = np.full((N + 1, nx), np.nan)
+    st = _setup(swimmer, target_um, T_s, N)
+    sc = st.lin.params.scales
+    hmax_unit = None if Hmax_mT is None else float(Hmax_mT) / sc.field_mT / st.scale
+    raw, err, wall, iters, X, U, prob = _solve_qp(st, hmax_unit)
     common = dict(
-        target_um=tgt, T_s=float(T_s), N=N, Hmax_mT=None if Hmax_mT is None else float(Hmax_mT), t_s=t_s,
-        gramian_energy_mT2_s=gram_energy, solve_time_s=wall, solver_iterations=iters,
+        target_um=st.target_um, T_s=st.T_s, N=st.N, Hmax_mT=None if Hmax_mT is None else float(Hmax_mT),
+        t_s=np.linspace(0.0, T_s, st.N + 1), gramian_energy_mT2_s=gramian_energy_nd(st.W_nd, st.target_nd) * sc.energy_mT2_s,
+        solve_time_s=wall, solver_iterations=iters,
     )
-    peak_free = _unconstrained_peak_mT(Ad, Bd, W_nd, tgt_nd, h, N) * sc.field_mT
-    if raw in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
-        if Hmax_mT is not None:
-            msg = (
-                f"no field with |H| <= Hmax_mT={Hmax_mT:g} mT reaches target_um={tuple(float(v) for v in tgt)} in T={T_s:g} s "
-                f"(N={N}); the unbounded optimum peaks at {peak_free:.4g} mT (solver status {raw})"
-            )
-        else:
-            msg = f"the solver reports the steering problem infeasible (status {raw}) although the Gramian is regular"
-        return SteeringResult("infeasible", False, msg, H_mT=nan_H, x_nd=nan_x, H_nd=nan_H,
-                              energy_mT2_s=float("nan"), **common)
-    if raw not in (cp.OPTIMAL,) or U.value is None:
-        msg = f"convex solve failed: status {raw}{': ' + err if err else ''}"
-        return SteeringResult("solver_error", False, msg, H_mT=nan_H, x_nd=nan_x, H_nd=nan_H,
-                              energy_mT2_s=float("nan"), **common)
-    H_nd = np.asarray(U.value) * scale
-    x_nd = np.asarray(X.value) * scale
-    energy = float(h * np.sum(H_nd**2)) * sc.energy_mT2_s
-    dyn_res = float(np.max(np.abs(x_nd[1:] - x_nd[:-1] @ Ad.T - H_nd @ Bd.T))) / scale
-    term_res = float(np.linalg.norm(x_nd[N, :2] - tgt_nd)) / scale
+    peak_free = _unconstrained_peak_mT(st.Ad, st.Bd, st.W_nd, st.target_nd, st.h, st.N) * sc.field_mT
+    if raw != cp.OPTIMAL or U.value is None:
+        return _failure(st, raw, err, Hmax_mT, peak_free, common)
+    H_nd = np.asarray(U.value) * st.scale
+    x_nd = np.asarray(X.value) * st.scale
+    energy = float(st.h * np.sum(H_nd**2)) * sc.energy_mT2_s
+    dyn_res = float(np.max(np.abs(x_nd[1:] - x_nd[:-1] @ st.Ad.T - H_nd @ st.Bd.T))) / st.scale
+    term_res = float(np.linalg.norm(x_nd[st.N, :2] - st.target_nd)) / st.scale
     bound = "" if Hmax_mT is None else f", |H| <= {Hmax_mT:g} mT"
     msg = f"optimal: energy {energy:.6g} mT^2 s, max |H| {np.max(np.linalg.norm(H_nd, axis=1)) * sc.field_mT:.4g} mT{bound}"
     return SteeringResult(
@@ -422,22 +398,11 @@ def min_peak_field_mT(
     """The least bound Hmax (mT) for which steering to δp in T on N intervals is feasible:
     min_H max_k |H_k| subject to the same linear dynamics (a second-order cone program),
     to about 1e-7 relative (see the comment at the solve)."""
-    _check_horizon(T_s, N)
-    N = int(N)
-    tgt = _check_target(target_um)
-    lin = swimmer if isinstance(swimmer, Linearisation) else linearise(swimmer)
-    sc = lin.params.scales
-    h = T_s / sc.time_s / N
-    Ad, Bd = zoh(lin.A, lin.B, h)
-    W_nd = discrete_gramian_nd(lin.A, lin.B, T_s / sc.time_s, N)
-    tgt_nd = tgt / sc.length_um
-    scale = float(np.linalg.norm(tgt_nd))
-    _unreachable_check(lin, W_nd, tgt_nd / scale, tgt, T_s, N)
-    X = cp.Variable((N + 1, lin.nx))
-    U = cp.Variable((N, 2))
+    st = _setup(swimmer, target_um, T_s, N)
+    X = cp.Variable((st.N + 1, st.lin.nx))
+    U = cp.Variable((st.N, 2))
     peak = cp.Variable()
-    cons = [X[0] == 0, X[1:] == X[:-1] @ Ad.T + U @ Bd.T, X[N, :2] == tgt_nd / scale, cp.norm(U, 2, axis=1) <= peak]
-    prob = cp.Problem(cp.Minimize(peak), cons)
+    prob = cp.Problem(cp.Minimize(peak), [*_dynamics(st, X, U), cp.norm(U, 2, axis=1) <= peak])
     with warnings.catch_warnings():
         # min-max problems are dual degenerate: Clarabel stalls near 1e-8 and says
         # "AlmostSolved" (optimal_inaccurate); the value is then good to ~1e-7 relative.
@@ -445,7 +410,7 @@ def min_peak_field_mT(
         prob.solve(solver=SOLVER, max_iter=SOLVER_MAX_ITER)
     if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or peak.value is None:
         raise RuntimeError(f"min-peak problem not solved: status {prob.status}")
-    return float(peak.value) * scale * sc.field_mT
+    return float(peak.value) * st.scale * st.lin.params.scales.field_mT
 
 
 def _unconstrained_peak_mT(Ad: np.ndarray, Bd: np.ndarray, W_nd: np.ndarray, tgt_nd: np.ndarray, h: float, N: int) -> float:
@@ -492,7 +457,7 @@ def apply_to_nonlinear(model: SwimmerModel, steering: SteeringResult) -> Nonline
     if not steering.success:
         raise ValueError(f"steering has status {steering.status!r}: nothing to apply ({steering.message})")
     t_nd = steering.t_s / sc.time_s
-    sim = simulate_nd(model, model.rest_state_nd, t_nd, steering.H_nd, frame="body", kind="pwc")
+    sim = resimulate_fields_nd(model, model.rest_state_nd, t_nd, steering.H_nd, frame="body", kind="pwc")
     Z = sim.Z.copy()
     Z[:, :2] *= sc.length_um
     final = Z[-1, :2]
@@ -519,6 +484,18 @@ class ErrorSweep:
     intercept: float
     T_s: float
     N: int
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready figures: direction, fitted slope and intercept, errors, the miss
+        relative to |δp|, energies."""
+        return {
+            "direction": self.direction,
+            "slope": self.slope,
+            "intercept_log10_um": self.intercept,
+            "errors_um": self.errors_um,
+            "relative_miss": self.errors_um / self.magnitudes_um,
+            "energies_mT2_s": self.energies_mT2_s,
+        }
 
 
 def fit_loglog_slope(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
@@ -547,10 +524,12 @@ def error_sweep(
         raise ValueError(f"magnitudes_um must be at least 2 positive numbers, got {magnitudes_um!r}")
     errs, ens = np.zeros(mags.size), np.zeros(mags.size)
     for i, m in enumerate(mags):
+        check_stop("the error sweep")
         st = steer_min_energy(lin, m * d, T_s, N)
         if not st.success:
             raise RuntimeError(f"steering to |δp|={m:g} μm failed: {st.message}")
         chk = apply_to_nonlinear(model, st)
+        check_stop("the error sweep")  # a re-simulation cut by a stop request is not a failure
         if not chk.success:
             raise RuntimeError(f"re-simulation at |δp|={m:g} μm failed: {chk.message}")
         errs[i], ens[i] = chk.error_um, st.energy_mT2_s
@@ -576,6 +555,7 @@ def linear_warm_start(
     if not st.success:
         raise ValueError(f"no linear warm start for target_um={tuple(float(v) for v in st.target_um)}: {st.message}")
     chk = apply_to_nonlinear(model, st)
+    check_stop("the linear warm start")  # a re-simulation cut by a stop request is not a result
     H = np.vstack([st.H_mT, st.H_mT[-1:]])
     Z = chk.Z
     D = np.full(Z.shape[0], np.nan)
@@ -612,12 +592,10 @@ def linear_warm_start(
 
 __all__ = [
     "SOLVER",
-    "KalmanSweep",
     "SteeringResult",
     "NonlinearCheck",
     "ErrorSweep",
     "UnreachableTargetError",
-    "kalman_sweep",
     "zoh",
     "discrete_gramian_nd",
     "continuous_gramian_nd",

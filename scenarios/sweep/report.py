@@ -1,5 +1,5 @@
 """The sweeps' section of ``results/README.md``: per sweep, how complete it is and its best
-cells, read from ``OUT/sweeps/NAME/sweep.json`` (written by :func:`scenarios.sweep.run_sweep`)."""
+cells, read from ``OUT/sweeps/NAME/sweep.json`` (written by :func:`scenarios.sweep.run.run_sweep`)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ import math
 from pathlib import Path as FsPath
 from typing import Any
 
-SWEEP_JSON: str = "sweep.json"
+from scenarios.sweep.run import SWEEP_JSON, SWEEPS_DIR
+
 BEST_KEYS: frozenset[str] = frozenset({"cells", "results", "not_results", "metric", "best", "value", "key"})
 """Entries of a best cell that are not axis values."""
 
@@ -35,7 +36,7 @@ def _rows(meta: dict[str, Any]) -> list[str]:
 
 def readme_section(out_root: str | FsPath) -> str:
     """Markdown: a table of every sweep under ``out_root/sweeps`` ("" when there is none)."""
-    folder = FsPath(out_root) / "sweeps"
+    folder = FsPath(out_root) / SWEEPS_DIR
     metas = []
     for p in sorted(folder.glob(f"*/{SWEEP_JSON}")):
         try:

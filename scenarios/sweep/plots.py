@@ -15,19 +15,17 @@ drawn in degrees.
 from __future__ import annotations
 
 import math
-from pathlib import Path as FsPath
 from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.figure import Figure
 
-from ocp.files import atomic_write
-from scenarios.sweep_cells import CELL_OK, CellKind
-from scenarios.sweep_spec import SCENARIO_AXIS, SweepSpec
+from ocp.plots import FigureNotApplicable
+from scenarios.sweep.cells import CELL_OK, CellKind
+from scenarios.sweep.spec import SCENARIO_AXIS, SweepSpec
 
-FIGURE_DPI: int = 110
-"""Resolution of sweep.png."""
 PANEL_W_IN: float = 7.5
 PANEL_H_IN: float = 2.4
 """Size of one panel of the line figure (inches)."""
@@ -150,27 +148,23 @@ def kalman_agreement(spec: SweepSpec, df: pd.DataFrame) -> dict[str, Any]:
     return out
 
 
-def write_figure(spec: SweepSpec, df: pd.DataFrame, path: FsPath) -> bool:
-    """Draw the sweep's figure into ``path`` (PNG); False when its axes have no figure
-    (no numeric axis, or more than two)."""
+def sweep_figure(spec: SweepSpec, df: pd.DataFrame) -> Figure:
+    """The sweep's figure (saved as sweep.png by the run); FigureNotApplicable when its axes
+    have none (no kind with a metric, no numeric axis, or more than two)."""
     kind = metric_kind(spec)
     cats, nums = split_axes(spec)
-    if kind is None or not 1 <= len(nums) <= 2:
-        return False
+    if kind is None:
+        raise FigureNotApplicable("no kind of the sweep has a metric to draw")
+    if not 1 <= len(nums) <= 2:
+        raise FigureNotApplicable(f"{len(nums)} numeric axes with two or more values (a figure needs 1 or 2)")
     if len(nums) == 2 and spec.figure.x in nums and spec.figure.lines in nums:
-        fig = line_figure(spec, df, kind, [*cats, spec.figure.lines], spec.figure.x, log_x=spec.figure.log_x)
-    elif len(nums) == 1:
-        fig = line_figure(spec, df, kind, cats, nums[0])
-    else:
-        fig = heatmap_figure(spec, df, kind, cats, nums)
-    try:
-        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=FIGURE_DPI))
-    finally:
-        plt.close(fig)
-    return True
+        return line_figure(spec, df, kind, [*cats, spec.figure.lines], spec.figure.x, log_x=spec.figure.log_x)
+    if len(nums) == 1:
+        return line_figure(spec, df, kind, cats, nums[0])
+    return heatmap_figure(spec, df, kind, cats, nums)
 
 
-def line_figure(spec: SweepSpec, df: pd.DataFrame, kind: CellKind, cats: list[str], axis: str, log_x: bool = False) -> Any:
+def line_figure(spec: SweepSpec, df: pd.DataFrame, kind: CellKind, cats: list[str], axis: str, log_x: bool = False) -> Figure:
     """Metric and the kind's panels (peak field, min D by default; and Kalman σ₂) against
     the numeric axis ``axis``, one line per category (``cats``: axis keys)."""
     panels = [(kind.metric, True), *kind.panels]
@@ -224,7 +218,7 @@ def line_figure(spec: SweepSpec, df: pd.DataFrame, kind: CellKind, cats: list[st
     return fig
 
 
-def heatmap_figure(spec: SweepSpec, df: pd.DataFrame, kind: CellKind, cats: list[str], nums: list[str]) -> Any:
+def heatmap_figure(spec: SweepSpec, df: pd.DataFrame, kind: CellKind, cats: list[str], nums: list[str]) -> Figure:
     """log10 of the metric over the two numeric axes, one panel per category."""
     metric = f"{kind.name}.{kind.metric}"
     cat = _category(df, cats)

@@ -18,6 +18,10 @@ verified gait of the cell's swimmer under ``gait.hmax_mT``, from :mod:`ocp.gait`
 is one function and one entry of :data:`KINDS`; a kind that needs settings of its own reads them
 from a top-level table of the cell's data named by ``CellKind.table``, which is kept out of
 the scenario.
+
+Also here, because both executors (:mod:`scenarios.sweep.run`'s serial one and
+:mod:`scenarios.sweep.dask`) hand rows on the same way: :data:`RowSink`, what receives the
+finished cells, and :class:`ClusterLost`.
 """
 
 from __future__ import annotations
@@ -35,20 +39,20 @@ from typing import Any
 
 from models.linearize import linearise
 from models.swimmer import SwimmerModel, build_model
-from models.validation import positive_number
 from ocp.interrupts import stop_signals_deferred
-from ocp.problem import Problem
-from ocp.solution import Solution
-from ocp.solver import INTERRUPTED_STATUS, solve
 from ocp.judge import judge, with_verdict
+from ocp.solution import Solution
+from ocp.solver import INTERRUPTED_STATUS
 from scenarios.registry import Scenario, scenario_from_dict
+from scenarios.runner import solve_optimal_control
+from scenarios.specs import boolean, check_keys, integer, number
 
 CELL_MAX_WALL_TIME_S: float = 1e6
 """Ipopt's wall-time limit in a cell (s): in effect none. A wall-time limit would make a
 cell's row depend on how loaded its machine was; cells end by Ipopt's iteration limit
 (``ocp.max_iter``, a deterministic bound) instead."""
 CELL_CODE_VERSION: int = 1
-"""Version of what the cells compute, part of every cell's key (scenarios.sweep_spec.cell_key):
+"""Version of what the cells compute, part of every cell's key (scenarios.sweep.spec.cell_key):
 bump it when a kind's computation changes (not its speed or its messages), so that a resumed
 sweep recomputes its cells instead of mixing rows of the old and the new code. Version 1 is
 left out of the key, which keeps the keys of the rows computed before the version existed."""
@@ -61,7 +65,7 @@ CELL_FAILED: str = "failed"
 @dataclass
 class CellContext:
     """What the kinds of one cell share: its data and, built once on first use, the
-    scenario, the optimal-control problem, the swimmer model and the explicit solution.
+    scenario, the swimmer model and the explicit solution.
 
     Attributes:
         name: the base scenario's name.
@@ -90,11 +94,6 @@ class CellContext:
     def model(self) -> SwimmerModel:
         """The swimmer's CasADi Functions, built once per cell and handed to every kind."""
         return build_model(self.scenario.params)
-
-    @cached_property
-    def problem(self) -> Problem:
-        """The scenario's optimal-control problem, on the cell's model."""
-        return self.scenario.problem(model=self.model)
 
     @cached_property
     def explicit(self) -> Solution:
@@ -171,17 +170,15 @@ def explicit_cell(ctx: CellContext) -> dict[str, Any]:
 
 
 def ocp_cell(ctx: CellContext) -> dict[str, Any]:
-    """The energy-optimal steering with the scenario's settings, from the start ``python -m
-    scenarios solve`` takes (``OcpSettings.start()``, with the fallback starts and the explicit
-    method's Solution), with no wall-time limit (see CELL_MAX_WALL_TIME_S), on the scenario's
-    own grid: without the command's mesh refinement, so that a cell's verdict reports the
-    scenario's grid as it is. The row's ``verified``, ``verdict`` and ``resim_error_um`` are
+    """The energy-optimal steering with the scenario's settings as ``python -m scenarios solve``
+    solves it (:func:`scenarios.runner.solve_optimal_control`: its start, the fallback starts,
+    the cell's explicit Solution), with no wall-time limit (see CELL_MAX_WALL_TIME_S), on the
+    scenario's own grid: without the command's mesh refinement, so that a cell's verdict
+    reports the scenario's grid as it is. The row's ``verified``, ``verdict`` and ``resim_error_um`` are
     the Solution's verdict (ocp.judge.judge)."""
     sc = ctx.scenario
-    settings = sc.ocp
-    ipopt = replace(sc.ipopt(settings), max_wall_time_s=CELL_MAX_WALL_TIME_S)
-    sol = solve(ctx.problem, settings.grid, init=settings.start(), ipopt=ipopt, fallback=True, explicit=ctx.explicit,
-                solver=settings.solver)
+    settings = sc.ocp.with_overrides(max_wall_time_s=CELL_MAX_WALL_TIME_S, refine=False)
+    sol = solve_optimal_control(sc, settings, model=ctx.model, explicit=ctx.explicit)
     if sol.status == INTERRUPTED_STATUS:  # Ctrl-C in a serial run: not a result
         raise KeyboardInterrupt
     s = sol.summary()
@@ -215,10 +212,10 @@ GAIT_COLUMNS: tuple[str, ...] = (
 )
 
 
-def _gait_list(key: str, value: Any) -> list[float]:
+def _gait_list(src: str, key: str, value: Any) -> list[float]:
     if not isinstance(value, (list, tuple)) or not value:
-        raise ValueError(f"{key} must be a non-empty list of numbers, got {value!r}")
-    return [positive_number(key, v) for v in value]
+        raise ValueError(f"{src}: {key} must be a non-empty list of numbers, got {value!r}")
+    return [number(src, key, v, positive=True) for v in value]
 
 
 def gait_spec(ctx: CellContext) -> Any:
@@ -229,34 +226,29 @@ def gait_spec(ctx: CellContext) -> Any:
     from scenarios.gaits import load_spec
 
     s = ctx.settings(GAIT_TABLE)
-    unknown = sorted(set(s) - GAIT_SETTINGS)
-    if unknown:
-        raise ValueError(f"unknown key(s) {', '.join(f'{GAIT_TABLE}.{k}' for k in unknown)} "
-                         f"(allowed: {', '.join(f'{GAIT_TABLE}.{k}' for k in sorted(GAIT_SETTINGS))})")
+    src = ctx.source
+
+    def key(k: str) -> str:
+        return f"{GAIT_TABLE}.{k}"
+
+    check_keys(src, "", [key(k) for k in s], [key(k) for k in GAIT_SETTINGS])
     name = s.get("spec", GAIT_DEFAULT_SPEC)
     if not isinstance(name, str):
-        raise ValueError(f"{GAIT_TABLE}.spec must be the name of a gait specification, got {name!r}")
+        raise ValueError(f"{src}: {key('spec')} must be the name of a gait specification, got {name!r}")
     try:
         spec = load_spec(name)
     except ValueError as err:
-        raise ValueError(f"{GAIT_TABLE}.spec = {name!r}: {err}") from None
-    grid = spec.grid
-    if "N" in s:
-        n = s["N"]
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise ValueError(f"{GAIT_TABLE}.N must be a positive integer, got {n!r}")
-        grid = replace(grid, N=n)
-    multistart = s.get("multistart", True)
-    if not isinstance(multistart, bool):
-        raise ValueError(f"{GAIT_TABLE}.multistart must be true or false, got {multistart!r}")
+        raise ValueError(f"{src}: {key('spec')} = {name!r}: {err}") from None
+    grid = replace(spec.grid, N=integer(src, key("N"), s["N"], minimum=1)) if "N" in s else spec.grid
+    boolean(src, key("multistart"), s.get("multistart", True))
     sinusoid = dict(spec.sinusoid)
     if "sinusoid_betas_rad" in s:
-        sinusoid["betas_rad"] = _gait_list(f"{GAIT_TABLE}.sinusoid_betas_rad", s["sinusoid_betas_rad"])
+        sinusoid["betas_rad"] = _gait_list(src, key("sinusoid_betas_rad"), s["sinusoid_betas_rad"])
     if "sinusoid_periods_s" in s:
-        sinusoid["periods_s"] = _gait_list(f"{GAIT_TABLE}.sinusoid_periods_s", s["sinusoid_periods_s"])
+        sinusoid["periods_s"] = _gait_list(src, key("sinusoid_periods_s"), s["sinusoid_periods_s"])
     if "hmax_mT" not in s:
-        raise ValueError(f"{GAIT_TABLE}.hmax_mT (the bound on |H|, mT) is required by the gait kind")
-    hmax = positive_number(f"{GAIT_TABLE}.hmax_mT", s["hmax_mT"])
+        raise ValueError(f"{src}: {key('hmax_mT')} (the bound on |H|, mT) is required by the gait kind")
+    hmax = number(src, key("hmax_mT"), s["hmax_mT"], positive=True)
     out = replace(spec, params=ctx.scenario.params, hmax_mT=hmax, grid=grid, entries=spec.entries[:1], sinusoid=sinusoid)
     out.problem(out.entries[0], None, None)  # the reference problem validates (GaitSpecError otherwise)
     return out
@@ -338,6 +330,10 @@ KINDS: Mapping[str, CellKind] = MappingProxyType(
 
 
 # ---- the cell function ----------------------------------------------------------------------
+class ClusterLost(RuntimeError):
+    """The cluster cancelled or lost cells (it shut down, or the connection dropped)."""
+
+
 META_COLUMNS: tuple[str, ...] = ("wall_time_s", "cpu_time_s", "worker", "worker_pid", "host", "finished_at")
 """Columns every row has after the kinds' (s, s, worker address, pid, host, UTC time)."""
 
@@ -350,6 +346,11 @@ class CellTask:
     key: str
     context: CellContext
     kinds: tuple[CellKind, ...] = field(default_factory=tuple)
+
+
+RowSink = Callable[[list[tuple[CellTask, dict[str, Any]]]], None]
+"""Receives finished cells with their rows (the executors call it): records them, counts
+them, draws progress."""
 
 
 def kind_columns(kinds: tuple[CellKind, ...]) -> list[str]:
