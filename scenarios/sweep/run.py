@@ -251,8 +251,8 @@ def _meta(spec: SweepSpec) -> dict[str, Any]:
 
 
 def _prepare(spec: SweepSpec, out_root: FsPath, retry_failed: bool, progress: bool, log: Callable[[str], None]) -> SweepRun:
-    """Validate every cell, read the rows on disk, decide what runs, write spec.toml and the
-    kept rows (in the sweep's order, without those of cells no longer in it)."""
+    """Validate every cell, read the rows on disk, decide what runs and write spec.toml (the
+    kept rows are rewritten by :meth:`SweepRun.write_kept`, within the run)."""
     t_start = time.perf_counter()
     contexts = validate(spec)
     folder = sweep_dir(out_root, spec.name)
