@@ -41,8 +41,7 @@ import pandas as pd
 
 from benchmarks import core
 from benchmarks.core import Log
-from scenarios.sweep import run_sweep
-from scenarios.sweep_spec import SweepSpec, spec_from_dict
+from scenarios.sweep import SweepSpec, run_sweep, spec_from_dict
 
 N_CELLS: int = 20
 """Cells of the throughput sweep (the 20-cell sweep of the throughput target)."""
