@@ -35,20 +35,24 @@ from typing import Any
 import casadi as ca
 
 from benchmarks.problem import BENCHMARK
-from ocp.execution import ExecutionSettings, execute
-from ocp.feedback import MpcController, OpenLoopController, TvlqrController, default_hmax_mT, lab_jacobians, tvlqr
-from ocp.files import atomic_write_text, to_json
-from ocp.solver import solve
-from scenarios.execute import (
-    DEFAULT_PER_INTERVAL,
-    STUDY_SCENARIOS,
+from ocp.control import (
+    ExecutionSettings,
+    MpcController,
+    OpenLoopController,
     StudySettings,
+    TvlqrController,
+    default_hmax_mT,
+    execute,
+    lab_jacobians,
     make_mpc_plan,
     make_plan,
-    run_scenario,
-    scenario,
-    tube_radius_um,
+    tvlqr,
 )
+from ocp.control.study import DEFAULT_PER_INTERVAL, draw_work
+from ocp.control.workers import WorkerPool
+from ocp.files import atomic_write_text, to_json
+from ocp.solver import solve
+from scenarios.execute import STUDY_SCENARIOS, run_scenario, study_case
 
 DEFAULT_OUT: str = "results/benchmark_execution.json"
 """Where a full run writes its figures."""
@@ -91,10 +95,10 @@ def bench_gains(N: int, repeats: int, log: Callable[[str], Any]) -> list[dict[st
 
 def bench_run(name: str, repeats: int, log: Callable[[str], Any], per_interval: int = DEFAULT_PER_INTERVAL) -> list[dict[str, Any]]:
     """One executed run of the scenario's plan per method (study settings, seed 0)."""
-    sc = scenario(name)
-    pb = sc.problem()
-    plan = make_plan(sc, log=lambda *_: None)
-    eps = tube_radius_um(sc)
+    sc = study_case(name)
+    pb = sc.problem
+    plan = make_plan(sc)
+    eps = sc.eps_um
     hmax = default_hmax_mT(plan, pb.hmax_mT)
     law = tvlqr(plan, model=pb.model, per_interval=per_interval, eps_um=eps, hmax_mT=hmax)
     st = ExecutionSettings()
@@ -112,7 +116,7 @@ def bench_run(name: str, repeats: int, log: Callable[[str], Any], per_interval: 
     settings = replace(settings, mpc=replace(settings.mpc, tube_fraction=fraction))
     mpc_law = tvlqr(mpc_plan, model=pb.model, per_interval=per_interval, eps_um=eps, hmax_mT=hmax)
     c0, w0 = time.process_time(), time.perf_counter()
-    ctrl = MpcController(pb, sc.ocp.grid, mpc_plan, settings.mpc, hmax_mT=hmax, per_interval=per_interval, model=pb.model, nominal=mpc_law)
+    ctrl = MpcController(pb, sc.grid, mpc_plan, settings.mpc, hmax_mT=hmax, per_interval=per_interval, model=pb.model, nominal=mpc_law)
     execute(law.grid, plan.params, ctrl, st, 0)
     cpu, wall = time.process_time() - c0, time.perf_counter() - w0
     rec = [{"t_tau": r.t_s / plan.params.scales.time_s, "status": r.status, "iterations": r.iterations, "cpu_s": r.cpu_s, "wall_s": r.wall_s, "solve_wall_s": r.solve_wall_s} for r in ctrl.records]
@@ -123,13 +127,11 @@ def bench_run(name: str, repeats: int, log: Callable[[str], Any], per_interval: 
 
 def bench_study(names: Sequence[str], draws: int, workers: int, log: Callable[[str], Any]) -> list[dict[str, Any]]:
     """The study per scenario and method, into a temporary folder."""
-    import concurrent.futures as cf
-
     settings = StudySettings(draws=draws, workers=workers)
     rows = []
-    with tempfile.TemporaryDirectory(prefix="bench_execution_") as tmp, cf.ProcessPoolExecutor(max_workers=workers) as pool:
+    with tempfile.TemporaryDirectory(prefix="bench_execution_") as tmp, WorkerPool(workers, draw_work) as pool:
         for name in names:
-            res = run_scenario(name, FsPath(tmp), settings, pool=pool, progress=False, log=lambda *_: None)
+            res = run_scenario(name, FsPath(tmp), settings, pool=pool, log=None)
             for m, ms in res.summary["methods"].items():
                 rows.append({"scenario": res.name, "method": m, "draws": ms["draws"], "wall_s": ms["wall_s_total"], "cpu_s": ms["cpu_s_total"], "source": "measured"})
                 log(f"  study {res.name} {m}: {ms['draws']} draws, wall {ms['wall_s_total']:.0f} s, CPU {ms['cpu_s_total']:.0f} s")

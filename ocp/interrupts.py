@@ -69,6 +69,11 @@ class StopFlag:
         """Name of the first signal received ("" when none)."""
         return signal.Signals(self.signals[0]).name if self.signals else ""
 
+    def request(self, signum: int = signal.SIGINT) -> None:
+        """Record a stop that reached this process otherwise than as a signal (a parent
+        process relaying its own stop to its workers): :func:`check_stop` then raises."""
+        self.signals.append(int(signum))
+
 
 @dataclass
 class StopWindow:

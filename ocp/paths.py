@@ -441,7 +441,7 @@ class TimeShift(Path):
     w = 1 − (3u² − 2u³), u = min(t/return_s, 1): the curve starts ``start_offset_um`` away
     from the path and rejoins it smoothly (C¹) at t = return_s, then follows it. A
     receding-horizon re-plan at time t₀ from a measured point p uses offset_s = t₀ and
-    start_offset_um = p − path(t₀) (see :mod:`ocp.feedback`).
+    start_offset_um = p − path(t₀) (see :mod:`ocp.control.mpc`).
     """
 
     path: Path = Line()

@@ -102,3 +102,47 @@ def scenario_file(tmp_path: FsPath) -> Callable[..., FsPath]:
 def short_circle_toml() -> str:
     """The text of SHORT_CIRCLE_TOML (edit it with str.replace for the bad-file cases)."""
     return SHORT_CIRCLE_TOML
+
+
+# ---- the execution study's test plan (tests/test_control_*.py) -------------------------------
+CONTROL_N_CTRL: int = 20
+"""Control intervals of the feedback tests' plan (the 100 τ circle: 5 τ each)."""
+CONTROL_PER_INTERVAL: int = 4
+"""Measurements per control interval in the feedback tests."""
+
+
+@pytest.fixture(scope="session")
+def control_circle():
+    """The execution study's circle scenario (scenarios.execute.scenario)."""
+    from scenarios.execute import scenario
+
+    return scenario("circle")
+
+
+@pytest.fixture(scope="session")
+def control_model(control_circle) -> SwimmerModel:
+    """The circle scenario's swimmer."""
+    return build_model(control_circle.params)
+
+
+@pytest.fixture(scope="session")
+def control_plan(control_circle, control_model):
+    """A plan whose states are CVODES's: the explicit method's fields on the circle, held
+    piecewise constant on CONTROL_N_CTRL intervals, re-simulated (fine graded mesh)."""
+    import numpy as np
+
+    from ocp.control.plan import resimulated_plan
+
+    ex = control_circle.explicit_solution(control_model)
+    tc = np.linspace(0.0, control_circle.T_s, CONTROL_N_CTRL + 1)
+    tm = 0.5 * (tc[1:] + tc[:-1])
+    Hc = np.column_stack([np.interp(tm, ex.t, ex.H[:, 0]), np.interp(tm, ex.t, ex.H[:, 1])])
+    return resimulated_plan(control_circle.params, ex.Z[0], tc, Hc, model=control_model, elements=32, grading=1.15)
+
+
+@pytest.fixture(scope="session")
+def control_law(control_plan, control_model):
+    """TVLQR along the test plan (tube 0.5 μm, CONTROL_PER_INTERVAL measurements per interval)."""
+    from ocp.control.tvlqr import tvlqr
+
+    return tvlqr(control_plan, model=control_model, eps_um=0.5, per_interval=CONTROL_PER_INTERVAL, diagnose=True)

@@ -10,7 +10,7 @@ import pytest
 from scipy.interpolate import CubicSpline
 
 from models.params import SwimmerParams
-from ocp.paths import Circle, Line, Path, SpeedProfile, Spline, Wavy, path_from_dict
+from ocp.paths import Circle, Line, Path, SpeedProfile, Spline, TimeShift, Wavy, path_from_dict
 
 T_S: float = 1.5e-3
 """Horizon (s) used for the sample paths (about 100 τ)."""
@@ -155,3 +155,13 @@ def test_validation_names_field_and_value(make, field: str, value: str) -> None:
         make()
     assert field in str(err.value)
     assert value in str(err.value)
+
+
+def test_time_shift_path():
+    """TimeShift is the path delayed, starting off it and rejoining it at return_s."""
+    base = Circle(radius_um=2.0, period_s=1e-3)
+    sh = TimeShift(base, 2e-4, (0.3, -0.1), 1e-4)
+    assert sh.sample(np.array([0.0]))[0] == pytest.approx(base.sample(np.array([2e-4]))[0] + [0.3, -0.1], abs=1e-12)
+    t = np.array([1e-4, 3e-4, 5e-4])
+    assert sh.sample(t) == pytest.approx(base.sample(t + 2e-4), abs=1e-12)
+    assert path_from_dict(sh.to_dict()) == sh
