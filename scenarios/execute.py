@@ -146,11 +146,12 @@ class _Draws:
 def _save_rows(folder: FsPath, draws: _Draws, summary: dict[str, Any]) -> None:
     """draws.csv, the fans, replans.csv and the per-method summaries of the rows so far."""
     methods = draws.methods()
-    all_rows = [r for m in methods for r in sorted(draws.rows[m], key=lambda r: r["seed"])]
+    by_seed = {m: sorted(draws.rows[m], key=lambda r: r["seed"]) for m in methods}
+    all_rows = [r for m in methods for r in by_seed[m]]
     if all_rows:
         atomic_write_text(folder / DRAWS_FILE, draws_csv_text(all_rows))
     for m in methods:
-        atomic_write_text(folder / fan_file(m), fan_csv_text(sorted(draws.rows[m], key=lambda r: r["seed"])))
+        atomic_write_text(folder / fan_file(m), fan_csv_text(by_seed[m]))
     if any(r.get("_replan_records") for r in all_rows):
         atomic_write_text(folder / REPLANS_FILE, replans_csv_text(all_rows))
     summary["methods"] = draws.summaries()
@@ -204,6 +205,7 @@ def _run_draws(name: str, sc: StudyCase, settings: StudySettings, mpc_settings: 
             draw_rows(job, todo, pool=pool, on_row=rows.append, log=log)
         finally:
             draws.wall_s[method] = time.perf_counter() - w0
+            rows.sort(key=lambda r: r["seed"])
         if log is not None:
             ms = method_summary(rows, draws.wall_s[method], 0.0)
             log(f"[{sc.name}] {method}: {ms['successes']}/{ms['draws']} within 2 eps, final error median "
