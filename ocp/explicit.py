@@ -380,6 +380,7 @@ class _Run:
     t_stop: float
     message: str
     counts: dict[str, int]
+    outputs: tuple[np.ndarray, np.ndarray] | None = None  # (H, D) at t when already evaluated
 
 
 def _first_stop(margins: np.ndarray) -> int | None:
@@ -516,39 +517,45 @@ def _integrate(loop: _ClosedLoop, x0: np.ndarray, T: float, options: ExplicitOpt
     t_out = np.linspace(0.0, t_stop, n_out)
     X_out = np.vstack([x0, Xf[refine - 1 :: refine]])
     X_out[-1] = x_stop  # the located stop state (the final pass ends there to the integrator's tolerance)
-    t_out, X_out = _densified(loop, options, T, t_out, X_out, step.counts)
-    return _Run(t_out, X_out, name, t_stop, message, step.counts)
+    t_out, X_out, outputs = _densified(loop, options, T, t_out, X_out, step.counts)
+    return _Run(t_out, X_out, name, t_stop, message, step.counts, outputs)
 
 
 def _densified(loop: _ClosedLoop, options: ExplicitOptions, T: float, t: np.ndarray, X: np.ndarray,
-               counts: dict[str, int]) -> tuple[np.ndarray, np.ndarray]:
+               counts: dict[str, int]) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
     """The output samples with every interval whose field changes by more than
     DENSE_REL_FIELD_STEP cut into DENSE_SUBDIVISIONS (from its start state: the closed loop
-    integrated again over it), DENSE_MAX_ROUNDS times at most."""
+    integrated again over it), DENSE_MAX_ROUNDS times at most; and the outputs (H, D) at the
+    samples (each sample evaluated once)."""
+    H, D = loop.outputs(t, X)
+    floor = DENSE_FIELD_FLOOR * float(np.median(np.linalg.norm(H, axis=1)))
     sub = None
     for _ in range(DENSE_MAX_ROUNDS):
-        Hrows = loop.outputs(t, X)[0]
-        H = np.linalg.norm(Hrows, axis=1)
-        floor = DENSE_FIELD_FLOOR * float(np.median(H)) if np.any(H > 0) else 1.0
-        step = np.linalg.norm(np.diff(Hrows, axis=0), axis=1) / np.maximum(np.maximum(H[:-1], H[1:]), floor)
+        size = np.linalg.norm(H, axis=1)
+        step = np.linalg.norm(np.diff(H, axis=0), axis=1) / np.maximum(np.maximum(size[:-1], size[1:]), max(floor, 1e-300))
         fast = np.nonzero(step > DENSE_REL_FIELD_STEP)[0]
         if fast.size == 0:
             break
         sub = sub or _Integrator(loop, DENSE_SUBDIVISIONS, T, options)
-        t_new, X_new = [t], [X]
+        t_add, X_add = [], []
         for k in fast:
             try:
                 Xs = sub(X[k], float(t[k]), float(t[k + 1] - t[k]))
             except RuntimeError:  # cannot be cut further (not seen): keep the interval as it is
                 continue
-            t_new.append(t[k] + (t[k + 1] - t[k]) * np.arange(1, DENSE_SUBDIVISIONS) / DENSE_SUBDIVISIONS)
-            X_new.append(Xs[:-1])
-        order = np.argsort(np.concatenate(t_new), kind="stable")
-        t, X = np.concatenate(t_new)[order], np.vstack(X_new)[order]
+            t_add.append(t[k] + (t[k + 1] - t[k]) * np.arange(1, DENSE_SUBDIVISIONS) / DENSE_SUBDIVISIONS)
+            X_add.append(Xs[:-1])
+        if not t_add:
+            break
+        tn, Xn = np.concatenate(t_add), np.vstack(X_add)
+        Hn, Dn = loop.outputs(tn, Xn)
+        order = np.argsort(np.concatenate([t, tn]), kind="stable")
+        t, X = np.concatenate([t, tn])[order], np.vstack([X, Xn])[order]
+        H, D = np.vstack([H, Hn])[order], np.concatenate([D, Dn])[order]
     if sub is not None:
         for key, value in sub.counts.items():
             counts[key] += value
-    return t, X
+    return t, X, (H, D)
 
 
 def _last_line(err: Exception) -> str:
@@ -562,7 +569,7 @@ def _solution(model: SwimmerModel, loop: _ClosedLoop, path: Path, run: _Run, T_s
     """The run in physical units as a Solution, with its statistics."""
     sc = model.params.scales
     ts, X = run.t, run.X
-    Hs, D = loop.outputs(ts, X)
+    Hs, D = loop.outputs(ts, X) if run.outputs is None else run.outputs
     Z_phys = X[:, : model.nx].copy()
     Z_phys[:, :2] *= sc.length_um
     t_phys = ts * sc.time_s
