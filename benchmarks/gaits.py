@@ -32,10 +32,9 @@ from typing import Any
 
 from models.params import SwimmerParams
 from models.swimmer import build_model
-from ocp.gait import DEFAULT_GAIT_GRID, CycleGuess, Gait, GaitProblem, GaitSolver
-from ocp.sinusoid import steady_orbit
 from ocp.files import atomic_write_text, to_json
-from scenarios.gaits import load_spec, solve_entries
+from ocp.gait import DEFAULT_GAIT_GRID, CycleGuess, Gait, GaitProblem, GaitSolver, solve_entries, steady_orbit
+from scenarios.gaits import load_spec
 
 TARGET_SOLVE_S: float = 2.0
 """Target: one gait solve, one-cycle re-simulation included (s)."""
@@ -85,7 +84,7 @@ def bench_one_solve(hmax_mT: float, N: int, log: Callable[[str], None]) -> list[
     g0, w0, c0 = _timed(lambda: solver.solve(cold, guess, verify=False))
     warm = GaitProblem(params, hmax_mT, mode="speed", direction_rad=g0.direction_rad + 0.7853981633974483, name="dir+45")
     g1, w1, c1 = _timed(lambda: solver.solve(warm, g0, verify=False))
-    ver, wv, cv = _timed(lambda: solver._verified(g1, warm.delta, 20))
+    ver, wv, cv = _timed(lambda: solver.verified(g1, warm.delta, 20))
     rows = [_row(f"{hmax_mT:g} mT, N={N}: fastest at fixed P from the sinusoid", g0, w0, c0),
             _row(f"{hmax_mT:g} mT, N={N}: dir+45 from the fastest", g1, w1, c1)]
     rows[-1]["verification_wall_s"], rows[-1]["verification_cpu_s"] = wv, cv
@@ -117,7 +116,7 @@ def bench_library(hmax_mT: float, log: Callable[[str], None], names: Sequence[st
         "wall_s": wall,
         "cpu_s": cpu,
         "verification_cpu_s": ver_cpu,
-        "build_s": sum(n.build_time_s for n in solver._nlps.values()),
+        "build_s": solver.build_time_s,
         "reference_multistart": list(ref.stats.get("multistart", [])),
         "reference_cpu_s": ref.stats.get("entry_cpu_s"),
         "others_cpu_s": sum(float(g.stats.get("entry_cpu_s", 0.0)) for g in gaits[1:]),

@@ -32,19 +32,27 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field, fields
-from collections.abc import Callable
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from ocp import jit as jitcache
+from ocp.assembly import (
+    MAP_PARALLELIZATION,
+    ElementBlocks,
+    GlobalBlocks,
+    Layout,
+    assemble,
+    assembly_matrix,
+    element_defects,
+    element_index_map,
+    triplets,
+)
+from ocp.grid import Grid
 from ocp.problem import Problem
 from ocp.solution import Solution, D_along
 
-SCHEMES: tuple[str, ...] = ("radau", "legendre")
-MAX_DEGREE: int = 9
-"""Highest degree casadi.collocation_points supplies."""
 JIT_COMPILER: str = "gcc"
 """C compiler used by jit=True (looked up on PATH; without it the build falls back to
 CasADi's interpreter with a one-line notice)."""
@@ -57,226 +65,6 @@ D_SCALE_FLOOR: float = 1e-6
 """Smallest D (units D₀) used in the field-scale estimate."""
 POINT_MODE_FIELD_SCALE: float = 1e-2
 """Field scale (units H₀) when there is no path to estimate one from."""
-
-
-MAX_GRADING: float = 1e3
-"""Largest ratio of consecutive element lengths: beyond it the shortest elements of a control
-interval fall towards round-off of the interval (found by fuzzing: 9e15 gave zero-length ones)."""
-
-
-@dataclass(frozen=True)
-class Grid:
-    """The collocation grid.
-
-    The default (Radau, degree 4, two elements per control interval, the first a fifth
-    of it) was chosen by re-simulation: on the benchmark problem (100 τ circle, penalty
-    mode, N = 100) its re-simulated position error is 4e-4 ℓ, against 8e-3 ℓ for the
-    textbook Radau degree 3 with one element (tests/test_ocp.py checks that the error
-    falls with N and stays below the verdict's default tolerance, 1e-3 ℓ, at N = 100).
-
-    Attributes:
-        N: number of control intervals (fields constant on each), ≥ 1.
-        degree: collocation polynomial degree d, 1 … 9.
-        scheme: "radau" (stiffly accurate, L-stable) or "legendre".
-        elements: collocation elements per control interval, ≥ 1 (a uniform grid).
-        grading: a uniform grid's ratio of consecutive element lengths inside a control
-            interval (≥ 1; 1 is uniform; > 1 puts the shortest element right after the
-            field jump). On a non-uniform grid (``counts``) the ratio of the last to the
-            first element of each interval with two elements or more (for two elements
-            the same thing), so that more elements refine the whole interval.
-        counts: None (every interval has ``elements``), or the number of elements of
-            each control interval (N positive integers): a non-uniform grid, as mesh
-            refinement makes them (:meth:`with_counts`, :mod:`ocp.refine`).
-    """
-
-    N: int = 100
-    degree: int = 4
-    scheme: str = "radau"
-    elements: int = 2
-    grading: float = 4.0
-    counts: tuple[int, ...] | None = None
-
-    def __post_init__(self) -> None:
-        for name in ("N", "degree", "elements"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"{name} must be a positive integer, got {v!r}")
-            object.__setattr__(self, name, int(v))
-        if self.degree > MAX_DEGREE:
-            raise ValueError(f"degree must be at most {MAX_DEGREE}, got {self.degree!r}")
-        if self.scheme not in SCHEMES:
-            raise ValueError(f"scheme must be one of {SCHEMES}, got {self.scheme!r}")
-        if isinstance(self.grading, bool) or not isinstance(self.grading, (int, float, np.integer, np.floating)):
-            raise ValueError(f"grading must be a finite number >= 1, got {self.grading!r}")
-        g = float(self.grading)
-        if not math.isfinite(g) or g < 1.0 or g > MAX_GRADING:
-            raise ValueError(f"grading must be a number in [1, {MAX_GRADING:g}], got {self.grading!r}")
-        object.__setattr__(self, "grading", g)
-        if self.counts is not None:
-            try:
-                c = tuple(self.counts)
-            except TypeError:
-                raise ValueError(f"counts must be None or {self.N} positive integers, got {self.counts!r}") from None
-            bad = [v for v in c if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1]
-            if len(c) != self.N or bad:
-                raise ValueError(f"counts must be None or N={self.N} positive integers, got {self.counts!r}")
-            object.__setattr__(self, "counts", tuple(int(v) for v in c))
-
-    @property
-    def per_interval(self) -> np.ndarray:
-        """Elements of each control interval, shape (N,)."""
-        if self.counts is None:
-            return np.full(self.N, self.elements, dtype=np.int64)
-        return np.asarray(self.counts, dtype=np.int64)
-
-    @property
-    def n_elements(self) -> int:
-        """Total number of collocation elements (N·elements on a uniform grid)."""
-        return int(self.per_interval.sum())
-
-    def element_fractions(self, count: int | None = None) -> np.ndarray:
-        """Element lengths inside a control interval of ``count`` elements (default
-        ``elements``), as fractions summing to 1."""
-        c = self.elements if count is None else int(count)
-        if self.counts is None:
-            w = self.grading ** np.arange(c)
-        else:  # grading = last/first: the consecutive ratio is its (c − 1)-th root
-            w = (self.grading ** (1.0 / max(c - 1, 1))) ** np.arange(c)
-        return w / w.sum()
-
-    def mesh(self, T: float) -> np.ndarray:
-        """Element boundaries (n_elements + 1,) on [0, T] (T in any unit)."""
-        h = T / self.N
-        if self.counts is None:
-            local = np.concatenate([[0.0], np.cumsum(self.element_fractions())])[:-1]
-            starts = (np.arange(self.N)[:, None] * h + local[None, :] * h).ravel()
-            return np.concatenate([starts, [T]])
-        local = {c: np.concatenate([[0.0], np.cumsum(self.element_fractions(c))])[:-1] for c in set(self.counts)}
-        starts = [k * h + local[c] * h for k, c in enumerate(self.counts)]
-        return np.concatenate(starts + [np.array([T])])
-
-    def with_counts(self, counts: Any) -> "Grid":
-        """The non-uniform grid with ``counts`` elements per control interval and, inside
-        each interval, the same stretch as this grid: last/first ratio grading^(elements−1)
-        of a uniform grid (its intervals with ``elements`` elements keep their mesh, to
-        rounding), this grid's own ratio on a non-uniform or one-element grid."""
-        if self.counts is None and self.elements >= 2:
-            ratio = self.grading ** (self.elements - 1)
-        else:
-            ratio = self.grading
-        if ratio > MAX_GRADING:
-            raise ValueError(
-                f"a non-uniform grid from elements={self.elements}, grading={self.grading:g} needs a last/first "
-                f"ratio {ratio:g} above {MAX_GRADING:g}"
-            )
-        return Grid(self.N, self.degree, self.scheme, self.elements, ratio, tuple(counts))
-
-    def uniform(self, N: int | None = None) -> "Grid":
-        """This grid's degree, scheme, elements and grading, uniform, with N (default
-        this N) control intervals."""
-        if self.counts is not None:
-            raise ValueError("a non-uniform grid has no uniform version with the same meaning of grading")
-        return Grid(self.N if N is None else N, self.degree, self.scheme, self.elements, self.grading)
-
-    def halved(self) -> "Grid":
-        """The same grid with N/2 control intervals (at least 1)."""
-        return self.uniform(max(1, self.N // 2))
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready (``Grid.from_dict`` reads it back)."""
-        return {
-            "N": self.N,
-            "degree": self.degree,
-            "scheme": self.scheme,
-            "elements": self.elements,
-            "grading": self.grading,
-            "counts": None if self.counts is None else list(self.counts),
-            "n_elements": self.n_elements,
-        }
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "Grid":
-        """The Grid of :meth:`to_dict` (extra keys such as n_elements are ignored)."""
-        keys = ("N", "degree", "scheme", "elements", "grading", "counts")
-        kw = {k: data[k] for k in keys if k in data}
-        if kw.get("counts") is not None:
-            kw["counts"] = tuple(kw["counts"])
-        return cls(**kw)
-
-
-@dataclass(frozen=True)
-class Layout:
-    """Where each unknown sits in the decision vector w (the one place it is written).
-
-    In the canonical order w = [ Xm ; Xc ; U ], each block stored row-major:
-
-    * Xm, shape (K, nx), K = n_elements + 1: the state at each element boundary t_e
-      (Xm[0] is Z0; only θ(0) is free when the orientation is free);
-    * Xc, shape (Ne, d, nx), Ne = n_elements: the state at collocation point j of
-      element e, time t_e + τ_j h_e;
-    * U, shape (N, 2): the body-frame field (H∥, H⊥) on control interval k, divided by
-      the field scale (H = field_scale · U, units H₀).
-
-    ``position`` (None for the canonical order) puts canonical entry i at w[position[i]]:
-    the stage order of :func:`stage_order` (for fatrop) is such a layout. States are
-    nondimensional (x, y in ℓ; θ, α in rad).
-    """
-
-    nx: int
-    K: int
-    Ne: int
-    d: int
-    N: int
-    position: np.ndarray | None = field(default=None, compare=False, repr=False)
-
-    @property
-    def n_w(self) -> int:
-        """Length of w."""
-        return self.K * self.nx + self.Ne * self.d * self.nx + 2 * self.N
-
-    def _slices(self) -> tuple[slice, slice, slice]:
-        a = self.K * self.nx
-        b = a + self.Ne * self.d * self.nx
-        return slice(0, a), slice(a, b), slice(b, b + 2 * self.N)
-
-    def canonical(self, w: Any) -> Any:
-        """w in the canonical order (numpy or CasADi)."""
-        if self.position is None:
-            return w
-        if isinstance(w, (ca.SX, ca.MX, ca.DM)):
-            return w[self.position.tolist()]
-        return np.asarray(w, dtype=float).ravel()[self.position]
-
-    def unpack(self, w: Any) -> tuple[Any, Any, Any]:
-        """(Xm (K, nx), Xc (Ne·d, nx), U (N, 2)) from w, numpy or CasADi alike.
-
-        For CasADi input the same shapes are returned as SX/DM matrices (row r of Xc is
-        collocation point r % d of element r // d).
-        """
-        sm, sc, su = self._slices()
-        w = self.canonical(w)
-        if isinstance(w, (ca.SX, ca.MX, ca.DM)):
-            # column-major reshape of a row-major block: (nx, K) then transpose
-            return (
-                ca.reshape(w[sm], self.nx, self.K).T,
-                ca.reshape(w[sc], self.nx, self.Ne * self.d).T,
-                ca.reshape(w[su], 2, self.N).T,
-            )
-        arr = np.asarray(w, dtype=float).ravel()
-        return (
-            arr[sm].reshape(self.K, self.nx),
-            arr[sc].reshape(self.Ne * self.d, self.nx),
-            arr[su].reshape(self.N, 2),
-        )
-
-    def pack(self, Xm: np.ndarray, Xc: np.ndarray, U: np.ndarray) -> np.ndarray:
-        """The inverse of :meth:`unpack` for numpy arrays."""
-        flat = np.concatenate([np.ravel(Xm), np.ravel(Xc), np.ravel(U)])
-        if self.position is None:
-            return flat
-        out = np.empty_like(flat)
-        out[self.position] = flat
-        return out
 
 
 @dataclass(frozen=True)
@@ -445,22 +233,6 @@ def field_scale_for(problem: Problem) -> float:
     return max(FIELD_SCALE_FLOOR, speed / math.sqrt(max(d_rest, problem.delta, D_SCALE_FLOOR)))
 
 
-def _assembly(nrow: int, ncol: int, rows: np.ndarray, cols: np.ndarray) -> tuple[ca.Sparsity, ca.DM]:
-    """Global sparsity of the triplets (rows, cols) and the 0/1 matrix summing each
-    triplet's value into its nonzero (duplicates add up)."""
-    keys = cols.astype(np.int64) * nrow + rows.astype(np.int64)
-    uniq, where = np.unique(keys, return_inverse=True)
-    sp = ca.Sparsity.triplet(nrow, ncol, (uniq % nrow).tolist(), (uniq // nrow).tolist())
-    ntrip = rows.size
-    A = ca.DM(ca.Sparsity.triplet(uniq.size, ntrip, where.tolist(), list(range(ntrip))), 1.0)
-    return sp, A
-
-
-def _triplets(sp: ca.Sparsity) -> tuple[np.ndarray, np.ndarray]:
-    r, c = sp.get_triplet()
-    return np.asarray(r, dtype=np.int64), np.asarray(c, dtype=np.int64)
-
-
 def _collocation(problem: Problem, grid: Grid) -> CollocationData:
     d = grid.degree
     tau = np.asarray(ca.collocation_points(d, grid.scheme), dtype=float)
@@ -505,26 +277,6 @@ class _ElementConstraints:
     nD: int
 
 
-def element_defects(Xs: Any, Xc: list[Any], Xe: Any, Cm: np.ndarray, Dm: np.ndarray,
-                    residual: Callable[[Any, Any], Any], h: Any) -> list[Any]:
-    """The collocation rows of one element of length ``h`` (τ): the model's residual at each
-    collocation state with the derivative of the element polynomial (``Cm``, from
-    ``ca.collocation_coeff``), then the continuity defect ``Xe - Σ Dm_r X_r``."""
-    d = len(Xc)
-    parts = []
-    for j in range(d):
-        zdot = Cm[0, j] * Xs
-        for r in range(d):
-            zdot = zdot + Cm[r + 1, j] * Xc[r]
-        parts.append(residual(Xc[j], zdot / h))
-    x_end = Dm[0] * Xs
-    for r in range(d):
-        x_end = x_end + Dm[r + 1] * Xc[r]
-    parts.append(Xe - x_end)
-    return parts
-
-
-@functools.lru_cache(maxsize=ELEMENT_CACHE_SIZE)
 def _element_constraints(key: _SwimmerKey, degree: int, scheme: str, tube: bool, fs: float) -> _ElementConstraints:
     """Collocation residuals, continuity, D(α_j) and the tube of one element.
 
@@ -566,7 +318,7 @@ def _element_constraints(key: _SwimmerKey, degree: int, scheme: str, tube: bool,
         "elem_J": ca.Function("elem_J", [v, q], [ca.cse(ca.vertcat(*J_e.nonzeros()))]),
         "elem_H": ca.Function("elem_H", [v, q, lam_e], [ca.cse(ca.vertcat(*H_e.nonzeros()))]),
     }
-    return _ElementConstraints(funs, (v, q, lam_e, J_e), _triplets(J_e.sparsity()), _triplets(H_e.sparsity()),
+    return _ElementConstraints(funs, (v, q, lam_e, J_e), triplets(J_e.sparsity()), triplets(H_e.sparsity()),
                                nv, nq, nc, n_dyn, len(D_args))
 
 
@@ -625,22 +377,6 @@ def _element_functions(problem: Problem, grid: Grid, fs: float, use_jit: bool, n
         else:
             funs = dict(res.functions)
     return el, funs
-
-
-# ---- index maps ------------------------------------------------------------------------
-def _canonical_element_index_map(lay: Layout, grid: Grid, nv: int) -> np.ndarray:
-    """V_idx (nv, Ne): the canonical index of each element's v (see :class:`Layout`)."""
-    nx, d, Ne, K = lay.nx, lay.d, lay.Ne, lay.K
-    e_idx = np.arange(Ne)
-    ctrl = np.repeat(np.arange(grid.N), grid.per_interval)
-    base_c, base_u = K * nx, K * nx + Ne * d * nx
-    V_idx = np.empty((nv, Ne), dtype=np.int64)
-    V_idx[0:nx] = e_idx[None, :] * nx + np.arange(nx)[:, None]
-    for j in range(d):
-        V_idx[nx * (1 + j) : nx * (2 + j)] = base_c + (e_idx[None, :] * d + j) * nx + np.arange(nx)[:, None]
-    V_idx[nx * (d + 1) : nx * (d + 2)] = (e_idx[None, :] + 1) * nx + np.arange(nx)[:, None]
-    V_idx[nx * (d + 2) :] = base_u + ctrl[None, :] * 2 + np.arange(2)[:, None]
-    return V_idx
 
 
 def _global_row_counts(problem: Problem, grid: Grid) -> dict[str, int]:
@@ -786,8 +522,8 @@ def _global_terms(problem: Problem, grid: Grid, lay: Layout, co: CollocationData
         J=ca.Function("J_glob", [ws], [ca.vertcat(*Jg.nonzeros()) if Jg.nnz() else ca.SX(0, 1)]),
         H=ca.Function("H_glob", [ws, sigma, lam_glob], [ca.vertcat(*Hg.nonzeros()) if Hg.nnz() else ca.SX(0, 1)]),
         JTlam=ca.Function("JTlam_glob", [ws, sigma, lam_glob], [sigma * grad_f + ca.mtimes(Jg.T, lam_glob)]),
-        J_triplets=_triplets(Jg.sparsity()),
-        H_triplets=_triplets(Hg.sparsity()),
+        J_triplets=triplets(Jg.sparsity()),
+        H_triplets=triplets(Hg.sparsity()),
         ng=ng_glob,
     )
 
@@ -803,73 +539,37 @@ def _assemble(lay: Layout, el: _ElementConstraints, funs: dict[str, ca.Function]
               V_idx: np.ndarray, Q: np.ndarray, row_order: np.ndarray | None) -> _Assembled:
     """The MX NLP {x, f, g} and its derivatives (grad_f, jac_g, hess_lag; with a stage
     order also fatrop's): element blocks mapped over the elements and summed into the
-    global sparse matrices. ``V_idx`` holds positions in w; rows are placed at their
-    position in ``row_order`` (canonical when None)."""
-    Ne, nc, nv = lay.Ne, el.nc, el.nv
-    e_idx = np.arange(Ne)
-    c_sx = el.functions["elem_c"]
-    f_c, f_J, f_H = funs["elem_c"], funs["elem_J"], funs["elem_H"]
-    Jr, Jc = el.J_triplets
-    Hr, Hc = el.H_triplets
-    Jgr, Jgc = gl.J_triplets
-    Hgr, Hgc = gl.H_triplets
-    ng_el = nc * Ne
-    ng = ng_el + gl.ng
-    row_pos = np.arange(ng) if row_order is None else np.argsort(row_order)
-    x = ca.MX.sym("x", lay.n_w)
-    p = ca.MX.sym("p", 0, 1)
-    lam_f = ca.MX.sym("lam_f")
-    lam_g = ca.MX.sym("lam_g", ng)
-    Vx = ca.reshape(x[V_idx.T.ravel().tolist()], nv, Ne)
-    Qd = ca.DM(Q)
-    par = ("serial", 1)  # measured: 'thread' with 2 threads was slower on 2 cores
-
-    def ordered(expr: ca.MX) -> ca.MX:
-        return expr if row_order is None else expr[row_order.tolist()]
-
-    g_mx = ordered(ca.vertcat(ca.vec(c_sx.map(Ne, *par)(Vx, Qd)), gl.g(x)))
-    g_fast = ordered(ca.vertcat(ca.vec(f_c.map(Ne, *par)(Vx, Qd)), gl.g(x))) if f_c is not c_sx else g_mx
-    # Jacobian: element rows e·nc + r, columns V_idx[c, e]
-    rows = row_pos[np.concatenate([(e_idx[None, :] * nc + Jr[:, None]).ravel(order="F"), ng_el + Jgr])]
-    cols = np.concatenate([V_idx[Jc, :].ravel(order="F"), Jgc])
-    spJ, AJ = _assembly(ng, lay.n_w, rows, cols)
-    J_nz = ca.vertcat(ca.vec(f_J.map(Ne, *par)(Vx, Qd)), gl.J(x))
-    J_mx = ca.MX(spJ, ca.mtimes(AJ, J_nz))
-    jac_g = ca.Function("jac_g", [x, p], [g_fast, J_mx], ["x", "p"], ["g", "jac_g_x"])
-    # Hessian (upper triangle): local (i, j) → global (min, max) of V_idx
-    gi, gj = V_idx[Hr, :], V_idx[Hc, :]
-    hi = np.concatenate([gi.ravel(order="F"), Hgr])
-    hj = np.concatenate([gj.ravel(order="F"), Hgc])
-    rows, cols = np.minimum(hi, hj), np.maximum(hi, hj)
-    spH, AH = _assembly(lay.n_w, lay.n_w, rows, cols)
-    lam_can = lam_g if row_order is None else lam_g[row_pos.tolist()]  # canonical order
-    lam_el = ca.reshape(lam_can[0:ng_el], nc, Ne)
-    H_nz = ca.vertcat(ca.vec(f_H.map(Ne, *par)(Vx, Qd, lam_el)), gl.H(x, lam_f, lam_can[ng_el:]))
-    hess_lag = ca.Function(
-        "hess_lag", [x, p, lam_f, lam_g], [ca.MX(spH, ca.mtimes(AH, H_nz))], ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]
-    )
+    global sparse matrices (:func:`ocp.assembly.assemble`). ``V_idx`` holds positions in w;
+    rows are placed at their position in ``row_order`` (canonical when None)."""
+    blocks = ElementBlocks(c=funs["elem_c"], J=funs["elem_J"], H=funs["elem_H"], J_triplets=el.J_triplets,
+                           H_triplets=el.H_triplets, nc=el.nc, c_nlp=el.functions["elem_c"])
+    glob = GlobalBlocks(g=lambda x, p: gl.g(x), J=lambda x, p: gl.J(x), H=lambda x, p, s, lam: gl.H(x, s, lam),
+                        J_triplets=gl.J_triplets, H_triplets=gl.H_triplets, ng=gl.ng)
+    a = assemble(lay.n_w, 0, V_idx, Q, blocks, glob, row_order)
+    x, p, lam_f, lam_g = a.x, a.p, a.lam_f, a.lam_g
     grad_f = ca.Function("grad_f", [x, p], list(gl.grad_f(x)), ["x", "p"], ["f", "grad_f_x"])
-    nlp = {"x": x, "f": gl.f(x), "g": g_mx}
+    nlp = {"x": x, "f": gl.f(x), "g": a.g}
     stage = None
     if row_order is not None:
         # fatrop's signatures: the full symmetric Hessian (each off-diagonal triplet
         # mirrored) and the gradient of the Lagrangian σ∇f + Jᵀλ (element parts summed)
+        rows, cols = a.hess_rows, a.hess_cols
         off = rows != cols
-        spS, AS = _assembly(lay.n_w, lay.n_w, np.concatenate([rows, cols[off]]), np.concatenate([cols, rows[off]]))
-        S_nz = ca.vertcat(H_nz, H_nz[np.nonzero(off)[0].tolist()])
+        spS, AS = assembly_matrix(lay.n_w, lay.n_w, np.concatenate([rows, cols[off]]), np.concatenate([cols, rows[off]]))
+        S_nz = ca.vertcat(a.H_nz, a.H_nz[np.nonzero(off)[0].tolist()])
         gv = V_idx.ravel(order="F")  # element e's v entries, element-major, like JTl
-        spL, AL = _assembly(lay.n_w, 1, gv, np.zeros_like(gv))
-        JTl = ca.vec(funs["elem_JTlam"].map(Ne, *par)(Vx, Qd, lam_el))
-        grad_L = ca.densify(ca.MX(spL, ca.mtimes(AL, JTl))) + gl.JTlam(x, lam_f, lam_can[ng_el:])
+        spL, AL = assembly_matrix(lay.n_w, 1, gv, np.zeros_like(gv))
+        JTl = ca.vec(funs["elem_JTlam"].map(lay.Ne, *MAP_PARALLELIZATION)(a.Vx, ca.DM(Q), a.lam_el))
+        grad_L = ca.densify(ca.MX(spL, ca.mtimes(AL, JTl))) + gl.JTlam(x, lam_f, a.lam_canonical[a.ng_el:])
         stage = {
             "nlp_grad_f": ca.Function("nlp_grad_f", [x, p], [gl.grad_f(x)[1]], ["x", "p"], ["grad_f_x"]),
-            "nlp_jac_g": ca.Function("nlp_jac_g", [x, p], [g_fast, J_mx], ["x", "p"], ["g", "jac_g_x"]),
+            "nlp_jac_g": ca.Function("nlp_jac_g", [x, p], [a.g_fast, a.jac], ["x", "p"], ["g", "jac_g_x"]),
             "nlp_hess_l": ca.Function(
                 "nlp_hess_l", [x, p, lam_f, lam_g], [grad_L, ca.MX(spS, ca.mtimes(AS, S_nz))],
                 ["x", "p", "lam_f", "lam_g"], ["grad_gamma_x", "hess_gamma_x_x"],
             ),
         }
-    return _Assembled(nlp, {"grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess_lag}, stage)
+    return _Assembled(nlp, {"grad_f": grad_f, "jac_g": a.jac_g(), "hess_lag": a.hess_lag()}, stage)
 
 
 def _bounds(problem: Problem, grid: Grid, lay: Layout, el: _ElementConstraints, gl: _GlobalTerms
@@ -949,7 +649,7 @@ def transcribe(problem: Problem, grid: Grid = Grid(), *, jit: bool = False, orde
         order_x, order_g, _ = stage_order(problem, grid, nx, el.nc, el.n_dyn)
         position = np.argsort(order_x)
     lay = Layout(nx=nx, K=grid.n_elements + 1, Ne=grid.n_elements, d=grid.degree, N=grid.N, position=position)
-    V_idx = _canonical_element_index_map(lay, grid, el.nv)
+    V_idx = element_index_map(lay, np.repeat(np.arange(grid.N), grid.per_interval))
     if position is not None:
         V_idx = position[V_idx]
     Q = np.zeros((el.nq, lay.Ne))

@@ -72,7 +72,7 @@ def _check_out(out: FsPath) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from ocp.collocation import SCHEMES
+    from ocp.grid import SCHEMES
     from ocp.problem import MODES
     from ocp.solver import INIT_AUTO, INIT_KINDS, SOLVERS
 

@@ -79,8 +79,7 @@ def compute_gaits(spec: Any) -> tuple[dict[str, Any], list[Any]]:
     from dataclasses import replace
 
     from models.swimmer import build_model
-    from ocp.sinusoid import steady_orbit
-    from scenarios.gaits import solve_entries
+    from ocp.gait import solve_entries, steady_orbit
 
     reg = spec.regression
     grid = replace(spec.grid, N=reg["N"]) if "N" in reg else spec.grid

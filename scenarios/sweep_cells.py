@@ -280,8 +280,7 @@ def gait_cell(ctx: CellContext) -> dict[str, Any]:
     from :func:`ocp.gait.verify_gait`;
     ``min_D`` the least D (D₀) over the re-simulations; ``iterations`` Ipopt's of the
     returned solve; ``wall_time_s``/``cpu_time_s`` of the baseline and the solve."""
-    from ocp.gait import GaitSolver
-    from scenarios.gaits import baseline, solve_entries
+    from ocp.gait import GaitSolver, baseline, solve_entries
 
     spec = gait_spec(ctx)
     multistart = bool(ctx.settings(GAIT_TABLE).get("multistart", True))

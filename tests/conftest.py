@@ -1,5 +1,6 @@
 """Shared fixtures: the paper's swimmer (built once per test session), the slow test line,
-a small scenario file, and an empty compile cache for the session (as on a fresh clone)."""
+a small scenario file, the test gaits (a straight and a turning stroke at 200 mT, solved and
+verified once per session), and an empty compile cache for the session (as on a fresh clone)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import pytest
 
 from models import SwimmerParams, build_model
 from models.swimmer import SwimmerModel
+from ocp.gait import CycleGuess, Gait, GaitProblem, GaitSolver, SinusoidOrbit, steady_orbit
 from ocp.jit import CACHE_ENV as JIT_CACHE_ENV
 from ocp.paths import Line, SpeedProfile
 from ocp.problem import Problem
@@ -102,3 +104,58 @@ def scenario_file(tmp_path: FsPath) -> Callable[..., FsPath]:
 def short_circle_toml() -> str:
     """The text of SHORT_CIRCLE_TOML (edit it with str.replace for the bad-file cases)."""
     return SHORT_CIRCLE_TOML
+
+
+# ---- the test gaits ---------------------------------------------------------------------------
+GAIT_HMAX_MT: float = 200.0
+"""Bound of the test gaits: under 200 mT the heading locks within about 10 cycles from rest
+(under 50 mT it takes 30–60), so the verification runs stay short."""
+GAIT_SIN_BETA_RAD: float = 1.3
+GAIT_SIN_PERIOD_TAU: float = 4.0
+"""The test sinusoid (near the best at 200 mT, measured: 9.15e3 um/s)."""
+GAIT_TURN_RADIUS_UM: float = 20.0
+"""Radius of the turning test gait: dtheta = (straight distance per cycle) / R."""
+
+
+@pytest.fixture(scope="session")
+def gait_orbit(paper_model: SwimmerModel) -> SinusoidOrbit:
+    """The steady orbit of the test sinusoid under GAIT_HMAX_MT."""
+    tau = paper_model.params.scales.time_s
+    return steady_orbit(paper_model, GAIT_HMAX_MT, GAIT_SIN_BETA_RAD, GAIT_SIN_PERIOD_TAU * tau)
+
+
+@pytest.fixture(scope="session")
+def gait_solver(paper_model: SwimmerModel) -> GaitSolver:
+    """A GaitSolver of the Table swimmer under GAIT_HMAX_MT on the default gait grid."""
+    return GaitSolver(paper_model, GAIT_HMAX_MT)
+
+
+@pytest.fixture(scope="session")
+def straight_gait(gait_solver: GaitSolver, paper_params: SwimmerParams, gait_orbit: SinusoidOrbit) -> Gait:
+    """The fastest gait at the test sinusoid's period (direction free), verified."""
+    problem = GaitProblem(paper_params, GAIT_HMAX_MT, mode="speed", period_s=gait_orbit.period_s, name="straight")
+    return gait_solver.solve(problem, CycleGuess.from_sinusoid(gait_orbit, gait_solver.grid.N, paper_params))
+
+
+@pytest.fixture(scope="session")
+def turning_gait(gait_solver: GaitSolver, paper_params: SwimmerParams, straight_gait: Gait) -> Gait:
+    """Progress along the straight gait's direction while turning left at radius GAIT_TURN_RADIUS_UM."""
+    problem = GaitProblem(paper_params, GAIT_HMAX_MT, mode="speed", direction_rad=straight_gait.direction_rad,
+                          turn_rad=straight_gait.distance_um / GAIT_TURN_RADIUS_UM, period_s=straight_gait.period_s,
+                          name="turning")
+    return gait_solver.solve(problem, straight_gait)
+GAIT_ROTATION_TOL_UM: float = 1e-5
+"""Two CVODES runs of one motion in two frames agree to their error: rtol 1e-10 relative on
+|Z| ≲ 5 (ℓ, rad) accumulated over ~1e4 steps, ≤ 1e-5 ℓ; taken in μm (ℓ = 10 μm) with margin."""
+
+
+@pytest.fixture(scope="session")
+def gait_hmax_mT() -> float:
+    """GAIT_HMAX_MT, the bound of the test gaits (mT)."""
+    return GAIT_HMAX_MT
+
+
+@pytest.fixture(scope="session")
+def gait_rotation_tol_um() -> float:
+    """GAIT_ROTATION_TOL_UM (μm)."""
+    return GAIT_ROTATION_TOL_UM

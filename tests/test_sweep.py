@@ -368,7 +368,7 @@ def test_gait_cell_equals_the_gait_module_called_directly(tmp_path):
     from models.swimmer import build_model
     from ocp.collocation import Grid
     from ocp.gait import CycleGuess, GaitProblem, GaitSolver
-    from ocp.sinusoid import best_sinusoid
+    from ocp.gait import best_sinusoid
     from scenarios.sweep_cells import GAIT_COLUMNS
     from scenarios.sweep_spec import context_of
 

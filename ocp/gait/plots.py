@@ -25,8 +25,8 @@ from matplotlib.figure import Figure
 
 from models.params import SwimmerParams
 from models.swimmer import build_model, joint_positions
-from ocp.gait import Gait
-from ocp.plots import SWIMMER_COLOUR
+from ocp.gait.record import Gait
+from ocp.plots import SWIMMER_COLOUR, FigureNotApplicable
 
 D_CONTOUR_POINTS: int = 161
 """Grid points per axis of the D map behind the shape loops."""
@@ -43,12 +43,13 @@ SINUSOID_COLOUR: str = "tab:orange"
 
 def shape_loops(gaits: Sequence[Gait], ax: Any = None, title: str | None = None) -> Figure:
     """Shape loops of ``gaits`` (one swimmer) over contours of D; start shapes marked, the
-    rest shape as a white dot."""
+    rest shape as a white dot. FigureNotApplicable for a swimmer without exactly two joints
+    (the shape plane is (α₁, α₂))."""
     if not gaits:
         raise ValueError("shape_loops needs at least one gait")
     params = gaits[0].params
     if params.n_joints != 2:
-        raise ValueError(f"shape loops need a 3-link swimmer (2 joints), got {params.n_joints}")
+        raise FigureNotApplicable(f"shape loops need a 3-link swimmer (2 joints), got {params.n_joints}")
     loops = [g.Z[:, 3:5] for g in gaits if g.Z is not None]
     pts = np.vstack(loops + [np.array([params.rest_angles_rad])])
     lo, hi = pts.min(axis=0) - LOOP_MARGIN_RAD, pts.max(axis=0) + LOOP_MARGIN_RAD

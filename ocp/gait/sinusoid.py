@@ -23,9 +23,11 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from models.frames import rotation
 from models.simulate import simulate_nd
 from models.swimmer import SwimmerModel
 from models.validation import positive_number, real_number
+from ocp.interrupts import check_stop
 
 BATCH_CYCLES: int = 40
 """Cycles simulated per CVODES call while looking for the steady orbit."""
@@ -118,8 +120,7 @@ class SinusoidOrbit:
             w = 2 * math.pi / P
             hy = by * (np.cos(w * edges[:-1]) - np.cos(w * edges[1:])) / (w * np.diff(edges))
         lab = np.column_stack([np.full(int(n), bx), hy])
-        c, s = math.cos(self.theta_cycle_start_rad), math.sin(self.theta_cycle_start_rad)
-        return lab @ np.array([[c, -s], [s, c]])  # rows r_{−θ} h = r_θᵀ h
+        return lab @ rotation(self.theta_cycle_start_rad)  # rows r_{−θ} h = r_θᵀ h
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready record."""
@@ -161,7 +162,7 @@ def steady_orbit(
     ends, until STEADY_WINDOW consecutive cycles repeat (see STEADY_RTOL) or MAX_CYCLES.
     ``waveform="square"`` replaces sin(2πt/P) by its sign: the field then keeps |H| = Hmax and
     flips between (Bx, ±By) every half period (not a baseline: the optimal strokes have this
-    bang-bang character, which makes it a good start for them, see :mod:`ocp.gait`).
+    bang-bang character, which makes it a good start for them, see :mod:`ocp.gait.solver`).
     """
     if waveform not in WAVEFORMS:
         raise ValueError(f"waveform must be one of {WAVEFORMS}, got {waveform!r}")
@@ -179,6 +180,7 @@ def steady_orbit(
     ends = [z]
     converged = False
     while len(ends) - 1 < MAX_CYCLES:
+        check_stop("the search of the sinusoid baseline")
         if square:  # piecewise constant: one output per half period, cycle ends kept
             t = np.arange(2 * BATCH_CYCLES + 1) * (P / 2)
             res = simulate_nd(model, ends[-1], t, halves, frame="lab", kind="pwc")
@@ -187,6 +189,7 @@ def steady_orbit(
             t = np.arange(BATCH_CYCLES + 1) * P  # the field is P-periodic: each batch restarts at phase 0
             res = simulate_nd(model, ends[-1], t, fld, frame="lab")
             Z_ends = res.Z[1:]
+        check_stop("the search of the sinusoid baseline")  # a failure caused by a stop request is no result
         if not res.success:
             break
         ends.extend(Z_ends)
