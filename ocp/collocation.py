@@ -277,6 +277,7 @@ class _ElementConstraints:
     nD: int
 
 
+@functools.lru_cache(maxsize=ELEMENT_CACHE_SIZE)
 def _element_constraints(key: _SwimmerKey, degree: int, scheme: str, tube: bool, fs: float) -> _ElementConstraints:
     """Collocation residuals, continuity, D(α_j) and the tube of one element.
 

@@ -1,8 +1,26 @@
 """The statement of one stroke to optimise: :class:`GaitProblem` (physical units).
 
-A gait problem asks for one period P of a field fixed in the frame of S1 at the cycle start,
-its periodic shape and the rigid motion g = (Δx, Δy, Δθ) per cycle, under |H| ≤ Hmax, D ≥ δ
-and |α_i| ≤ π − margin, with one of the objectives of GAIT_MODES (see :mod:`ocp.gait`).
+The periodic optimal-control problem of one stroke (solved by :class:`ocp.gait.solver.GaitSolver`
+on the NLP of :mod:`ocp.gait.transcription`), nondimensional inside (ℓ, τ, H₀):
+
+* unknowns: the start-frame field H_k on each control interval, the state on the collocation
+  grid of one cycle (time normalised by P), and P (fixed, or free within bounds);
+* dynamics: ``model.residual(Z, Ż, r_{−θ} H)`` at every collocation point (the body-frame
+  field is the start-frame field rotated by −θ);
+* x(0) = y(0) = θ(0) = 0 (the start frame), α(P) = α(0) (the start shape is free);
+* |H_k| ≤ Hmax (a disc), D(α) ≥ δ, |α_i| ≤ π − margin;
+* per mode (GAIT_MODES): ``speed`` maximises the mean velocity along a direction of the start
+  frame (the progress e_φ·Δp/P; the lateral part is free, so the gait's own direction of
+  travel is an outcome) or, with the direction free, its magnitude |Δp|/P, with θ(P) = Δθ
+  (0 by default); ``efficiency`` minimises the energy per unit distance along a direction (or
+  in any direction) at a mean speed of at least a given one, θ(P) = Δθ; ``primitive``
+  prescribes g = (Δx, Δy, Δθ) at least energy ∫|H|² dt.
+
+Why a piecewise-constant start-frame field: it is what fixed coils apply between two
+updates, it is exactly what the gait CSV stores (row k applied on [t_k, t_{k+1})), and it is
+what a planner rotates by the heading at each cycle start. The body-frame field is then
+periodic by construction (the next cycle applies r_{Δθ} H_start while θ has advanced by Δθ),
+so no field periodicity constraint is needed.
 """
 
 from __future__ import annotations

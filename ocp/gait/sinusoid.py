@@ -193,16 +193,28 @@ def steady_orbit(
         if not res.success:
             break
         ends.extend(Z_ends)
-        E = np.asarray(ends)
-        if len(E) > STEADY_WINDOW + 2:
-            tail = E[-(STEADY_WINDOW + 1) :]
-            step = np.linalg.norm(np.diff(tail[:, :2], axis=0), axis=1)
-            same_shape = np.max(np.abs(np.diff(tail[:, 2:], axis=0))) <= STEADY_RTOL
-            same_step = np.ptp(step) <= STEADY_RTOL * max(np.max(step), 1e-300)
-            if same_shape and same_step:
-                converged = True
-                break
-    E = np.asarray(ends)
+        if _steady(np.asarray(ends)):
+            converged = True
+            break
+    energy = (1.0 if square else math.cos(beta) ** 2 + 0.5 * math.sin(beta) ** 2) * hmax**2 * P
+    return _orbit(model, np.asarray(ends), float(hmax_mT), beta, P, energy, converged, from_rest, waveform)
+
+
+def _steady(E: np.ndarray) -> bool:
+    """The cycle-end states E repeat over the last STEADY_WINDOW cycles (see STEADY_RTOL)."""
+    if len(E) <= STEADY_WINDOW + 2:
+        return False
+    tail = E[-(STEADY_WINDOW + 1) :]
+    step = np.linalg.norm(np.diff(tail[:, :2], axis=0), axis=1)
+    same_shape = np.max(np.abs(np.diff(tail[:, 2:], axis=0))) <= STEADY_RTOL
+    same_step = np.ptp(step) <= STEADY_RTOL * max(np.max(step), 1e-300)
+    return bool(same_shape and same_step)
+
+
+def _orbit(model: SwimmerModel, E: np.ndarray, hmax_mT: float, beta: float, P: float, energy: float, converged: bool,
+           from_rest: bool, waveform: str) -> SinusoidOrbit:
+    """The orbit record of the cycle-end states E (nondimensional; P in τ, energy in H₀²τ)."""
+    sc = model.params.scales
     dp = np.diff(E[:, :2], axis=0)
     step = np.linalg.norm(dp, axis=1)
     v = float(step[-1]) / P
@@ -212,9 +224,8 @@ def steady_orbit(
     dev = np.linalg.norm(dp - last, axis=1) / max(float(step[-1]), 1e-300)
     bad = np.nonzero(dev > TRANSIENT_RTOL)[0]
     transient = 0 if bad.size == 0 else int(bad[-1]) + 1
-    energy = (1.0 if square else math.cos(beta) ** 2 + 0.5 * math.sin(beta) ** 2) * hmax**2 * P
     return SinusoidOrbit(
-        hmax_mT=float(hmax_mT),
+        hmax_mT=hmax_mT,
         beta_rad=beta,
         period_s=P * sc.time_s,
         speed_um_per_s=v * sc.velocity_um_per_s,

@@ -29,7 +29,7 @@ from ocp.gait.record import Gait
 from ocp.gait.transcription import GaitNLP, build_gait_nlp
 from ocp.gait.verify import VERIFY_CYCLES, VERIFY_RTOL, gait_judgement, per_cycle_motion, resimulate_cycles, verify_gait
 from ocp.grid import Grid
-from ocp.interrupts import StopRequested, check_stop
+from ocp.interrupts import StopRequested, check_stop, stop_on_signals
 from ocp.nlp import IpoptOptions, NlpRun, run_nlp
 from ocp.solution import D_along
 from ocp.solver import ipopt_outcome
@@ -251,19 +251,21 @@ class GaitSolver:
             guess = CycleGuess.from_gait(init) if isinstance(init, Gait) else init
             if not isinstance(guess, CycleGuess):
                 raise ValueError(f"init must be a Gait, a CycleGuess or a sequence of them, got {type(init).__name__}")
-        if guesses is not None:
-            gait = self._multistart(problem, guesses, verify=verify, cycles=cycles)
-        else:
-            gait = self._solve_any(problem, guess, verify=verify, cycles=cycles)
-        first_cycle = (gait.verification.get("from_start") or {}).get("cycle_error", [0.0])[0]
-        if verify and refine and not gait.verified and gait.stats.get("success") and first_cycle > VERIFY_RTOL:
-            # the first cycle already disagrees: grid error, which a finer grid reduces (a gait
-            # whose error grows over the cycles is open-loop unstable: no grid fixes that)
-            finer = GaitSolver(self.model, self.hmax_mT, replace(self.grid, N=self.grid.N * REFINE_FACTOR), self.ipopt, self.log)
-            second = finer._solve_once(problem, CycleGuess.from_gait(gait), verify=True, cycles=cycles)
-            stats = dict(second.stats)
-            stats["refined_from"] = {"N": self.grid.N, "reason": gait.verification.get("reason", ""), "status": gait.status}
-            gait = replace(second, stats=stats)
+        with stop_on_signals():  # Ctrl-C or SIGTERM: StopRequested at the next safe point, never a failed gait
+            if guesses is not None:
+                gait = self._multistart(problem, guesses, verify=verify, cycles=cycles)
+            else:
+                gait = self._solve_any(problem, guess, verify=verify, cycles=cycles)
+            first_cycle = (gait.verification.get("from_start") or {}).get("cycle_error", [0.0])[0]
+            if verify and refine and not gait.verified and gait.stats.get("success") and first_cycle > VERIFY_RTOL:
+                # the first cycle already disagrees: grid error, which a finer grid reduces (a gait
+                # whose error grows over the cycles is open-loop unstable: no grid fixes that)
+                finer = GaitSolver(self.model, self.hmax_mT, replace(self.grid, N=self.grid.N * REFINE_FACTOR), self.ipopt,
+                                   self.log)
+                second = finer._solve_once(problem, CycleGuess.from_gait(gait), verify=True, cycles=cycles)
+                stats = dict(second.stats)
+                stats["refined_from"] = {"N": self.grid.N, "reason": gait.verification.get("reason", ""), "status": gait.status}
+                gait = replace(second, stats=stats)
         return gait
 
     def _solve_free_direction(
@@ -369,8 +371,9 @@ class GaitSolver:
         guess = CycleGuess.from_gait(gait)
         g_col = np.array(gait.stats["g_collocation"], dtype=float)
         g_col[:2] /= sc.length_um
-        ver = verify_gait(self.model, guess.H_start, guess.period, guess.alpha_start, g_col, delta, cycles, log=self.log,
-                          label=gait.name)
+        with stop_on_signals():
+            ver = verify_gait(self.model, guess.H_start, guess.period, guess.alpha_start, g_col, delta, cycles, log=self.log,
+                              label=gait.name)
         ver.pop("Z_cycle", None)
         ver["D_cycle"] = (gait.verification or {}).get("D_cycle")
         success = bool(gait.stats.get("success"))

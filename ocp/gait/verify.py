@@ -43,8 +43,8 @@ CONVERGENCE_FACTOR: float = 0.5
 over the last batch of cycles (it settled on another motion)."""
 VERIFY_BATCH_CYCLES: int = 4
 """Cycles per CVODES call of a multi-cycle re-simulation: a stop request is honoured between
-two calls (measured on the N = 40 gaits of the table specification: 0.02–0.1 s CPU per cycle,
-so a call stays well under a second; the stop promise is 5 s)."""
+two calls (measured: 0.05–0.06 s CPU per cycle at N = 40 field intervals, 50 and 200 mT, so a
+call takes ~0.25 s CPU, ~0.5 s at the refined N = 80; the stop promise is 5 s)."""
 GAIT_STATES: tuple[str, ...] = ("open-loop stable", "needs heading feedback", "rejected")
 """The kind-specific states of a gait's verdict: verified; reproduced from its own start
 state but not reached open loop from rest; any other failure."""
