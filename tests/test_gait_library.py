@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from models.params import SwimmerParams
@@ -61,8 +62,11 @@ def test_library_saves_and_loads_back(tmp_path, straight_gait: Gait, turning_gai
     with open(tmp_path / "straight.csv") as fh:
         assert fh.readline().strip() == FIELD_ROW_COMMENT == "# field held per row: Hx, Hy (start frame)"
         assert fh.readline().strip() == CSV_HEADER
-    # numpy's reader skips the comment line
+    # pandas skips the comment line (comment="#"), numpy reads the rows after the two header lines
+    frame = pd.read_csv(tmp_path / "straight.csv", comment="#")
+    assert ",".join(frame.columns) == CSV_HEADER
     data = np.loadtxt(tmp_path / "straight.csv", delimiter=",", skiprows=2)
+    np.testing.assert_array_equal(data, frame.to_numpy())
     np.testing.assert_allclose(data[:, -2:], back.gaits[0].H_start_mT, rtol=0, atol=0)
 
 
