@@ -74,7 +74,7 @@ def _check_out(out: FsPath) -> None:
 
 def _add_solve(sub: Any, common: list[argparse.ArgumentParser]) -> None:
     """The ``solve`` command: a scenario (or all), with optimal-control overrides."""
-    from ocp.collocation import SCHEMES
+    from ocp.grid import SCHEMES
     from ocp.problem import MODES
     from ocp.solver import INIT_AUTO, INIT_KINDS, SOLVERS
 

@@ -58,8 +58,7 @@ def test_gait_cell_equals_the_gait_module_called_directly(tmp_path, sweep_file, 
 
     from models.swimmer import build_model
     from ocp.collocation import Grid
-    from ocp.gait import CycleGuess, GaitProblem, GaitSolver
-    from ocp.sinusoid import best_sinusoid
+    from ocp.gait import CycleGuess, GaitProblem, GaitSolver, best_sinusoid
     spec = load_spec(str(sweep_file("gait", GAIT_TINY)))
     (cell,) = spec.cells
     ctx = context_of(spec, cell)

@@ -201,7 +201,7 @@ GAIT_SETTINGS: frozenset[str] = frozenset({"hmax_mT", "spec", "N", "multistart",
 (reference) entry is solved (default GAIT_DEFAULT_SPEC), the field intervals per cycle (its
 grid's N by default), whether the reference is solved from several starts (default true, as
 ``python -m scenarios gaits``), and the sinusoid search grid of the baseline (β in rad,
-periods in s; ocp.sinusoid's default grid when absent)."""
+periods in s; ocp.gait.sinusoid's default grid when absent)."""
 GAIT_DEFAULT_SPEC: str = "table"
 """The gait specification a gait cell takes its reference problem from (the fastest stroke,
 direction and period free)."""
@@ -272,8 +272,7 @@ def gait_cell(ctx: CellContext) -> dict[str, Any]:
     from :func:`ocp.gait.verify_gait`;
     ``min_D`` the least D (D₀) over the re-simulations; ``iterations`` Ipopt's of the
     returned solve; ``wall_time_s``/``cpu_time_s`` of the baseline and the solve."""
-    from ocp.gait import GaitSolver
-    from scenarios.gaits import baseline, solve_entries
+    from ocp.gait import GaitSolver, baseline, solve_entries
 
     spec = gait_spec(ctx)
     multistart = bool(ctx.settings(GAIT_TABLE).get("multistart", True))
