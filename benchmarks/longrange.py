@@ -42,7 +42,7 @@ KB_PER_MB: float = 1024.0
 def _child(name: str, out_root: str, queue: Any) -> None:
     """One planner run in a fresh process; puts its figures and peak memory on ``queue``."""
     from models.swimmer import build_model
-    from scenarios.longrange_run import get, load_family, run_planner
+    from scenarios.longrange import get, load_family, run_planner
 
     lsc = get(name)
     model = build_model(lsc.base.params)

@@ -29,6 +29,9 @@ SOLUTION_FORMAT_VERSION: int = 3
 """Version 2 adds the path, the horizon, the verdict and the re-simulation; version 3 the
 verdict's whole record ("judgement", :class:`ocp.verdict.Verdict`). Older files still load:
 without what they lack."""
+CSV_COMMENT: str = "# "
+"""What starts a comment line of the product's CSV files (numpy's and pandas' readers skip
+them with ``comments="#"``; :func:`read_csv_rows` does)."""
 RESIM_SUFFIX: str = "_resim"
 """Stem suffix of the re-simulated trajectory's files."""
 STATS_IN_SUMMARY: tuple[str, ...] = (
@@ -198,10 +201,12 @@ class Solution:
         alphas = [f"alpha{j + 1}" for j in range(self.params.n_joints)]
         return ["t", "x", "y", "theta", *alphas, "H_par", "H_perp", "Hx", "Hy"]
 
-    def to_csv_text(self) -> str:
-        """The trajectory as CSV text (t s, x y μm, angles rad, fields mT)."""
+    def to_csv_text(self, comment: str = "") -> str:
+        """The trajectory as CSV text (t s, x y μm, angles rad, fields mT), after a first
+        line ``# comment`` when one is given (CSV_COMMENT: readers skip it)."""
         data = np.column_stack([self.t, self.Z, self.H, self.H_lab])
-        lines = [",".join(self.columns())]
+        lines = [f"{CSV_COMMENT}{comment}"] if comment else []
+        lines += [",".join(self.columns())]
         lines += [",".join(f"{v:.12g}" for v in row) for row in data]
         return "\n".join(lines) + "\n"
 
@@ -228,16 +233,17 @@ class Solution:
             "judgement": None if self.judgement is None else self.judgement.to_dict(),
         }
 
-    def save(self, stem: str | os.PathLike) -> tuple[FsPath, FsPath]:
+    def save(self, stem: str | os.PathLike, csv_comment: str = "") -> tuple[FsPath, FsPath]:
         """Write ``STEM.csv`` and ``STEM.json`` atomically (and, with a re-simulation,
-        ``STEM_resim.csv``/``.json`` first); returns the paths of the first two."""
+        ``STEM_resim.csv``/``.json`` first); returns the paths of the first two.
+        ``csv_comment``: a first line of STEM.csv (e.g. which field columns are held per row)."""
         stem = FsPath(stem)
         csv_path, json_path = stem.with_suffix(".csv"), stem.with_suffix(".json")
         resim_stem = None
         if self.resim is not None:
             resim_stem = stem.name + RESIM_SUFFIX
             self.resim.save(stem.with_name(resim_stem))
-        csv_text, json_text = self.to_csv_text(), to_json(self.to_dict(resim_stem))
+        csv_text, json_text = self.to_csv_text(csv_comment), to_json(self.to_dict(resim_stem))
         atomic_write_text(csv_path, csv_text)
         atomic_write_text(json_path, json_text)
         return csv_path, json_path
@@ -249,7 +255,7 @@ class Solution:
         meta = json.loads(stem.with_suffix(".json").read_text(encoding="utf-8"))
         params = SwimmerParams.from_dict(meta["params"])
         nj = params.n_joints
-        data = np.loadtxt(stem.with_suffix(".csv"), delimiter=",", skiprows=1, ndmin=2)
+        data = read_csv_rows(stem.with_suffix(".csv"))
         t, Z, H = data[:, 0], data[:, 1 : 4 + nj], data[:, 4 + nj : 6 + nj]
         p_ref = None if meta.get("p_ref_um") is None else np.asarray(meta["p_ref_um"], dtype=float)
         D = np.asarray([np.nan if d is None else d for d in meta["D"]], dtype=float)
@@ -290,6 +296,13 @@ class Solution:
         if kind == "timeseries":
             return plots.timeseries(self, **kwargs)
         raise ValueError(f"unknown plot kind {kind!r}; use 'snapshots' or 'timeseries'")
+
+
+def read_csv_rows(path: str | os.PathLike) -> np.ndarray:
+    """The numbers of a CSV file the product writes: its comment lines (CSV_COMMENT) and its
+    header line skipped, shape (rows, columns)."""
+    lines = [ln for ln in FsPath(path).read_text(encoding="utf-8").splitlines() if not ln.startswith(CSV_COMMENT.strip())]
+    return np.loadtxt(lines[1:], delimiter=",", ndmin=2)
 
 
 def D_along(model: Any, Z_phys: np.ndarray) -> np.ndarray:

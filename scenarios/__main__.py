@@ -186,7 +186,7 @@ def _cmd_list() -> int:
         T_tau = sc.T_s / sc.params.scales.time_s
         print(f"{name:18s} {type(sc.path).__name__:12s} T = {sc.T_s:.4g} s ({T_tau:.0f} tau)  "
               f"ocp: {sc.ocp.problem.get('mode', 'penalty')}, N = {sc.ocp.grid.N}   {sc.description}")
-    from scenarios import longrange_run
+    from scenarios import longrange as longrange_run
 
     for line in longrange_run.list_lines():
         print(line)
@@ -212,7 +212,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     from scenarios.registry import get, registry
     from scenarios.runner import solve_scenario
 
-    from scenarios import longrange_run
+    from scenarios import longrange as longrange_run
 
     if args.name != "all" and longrange_run.is_longrange(args.name):  # the two-scale planner
         _check_out(args.out)
@@ -243,7 +243,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from scenarios.registry import get
     from scenarios.runner import compare_scenario
 
-    from scenarios import longrange_run
+    from scenarios import longrange as longrange_run
 
     if longrange_run.is_longrange(args.name):  # exact tracking, full-horizon collocation, two-scale planner
         _check_out(args.out)

@@ -12,16 +12,15 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
-from pathlib import Path as FsPath
 from typing import Any
 
 from models.swimmer import build_model
 from ocp.files import atomic_write_text, to_json
 from ocp.solution import Solution
 from ocp.solver import solve
+from scenarios.locations import REGRESSION_DIR
 from scenarios.registry import OcpSettings, Scenario, registry
 
-REGRESSION_DIR = FsPath(__file__).resolve().parent.parent / "tests" / "regression"
 OBJECTIVE_RTOL: float = 1e-6
 """Relative tolerance on the recomputed objective: Ipopt stops at tol 1e-8 on a scaled
 problem, so two runs on the same software stack agree far closer; 1e-6 leaves room for a
@@ -108,7 +107,7 @@ def stored(name: str) -> dict[str, Any] | None:
 
 def run_regression(names: list[str] | None = None, update: bool = False) -> int:
     """Recompute, print old against new, and with ``update`` write the files."""
-    from scenarios import longrange_regression  # the two-scale planner's record
+    from scenarios.longrange import regression as longrange_regression  # the two-scale planner's record
 
     reg = registry()
     gspecs = gait_specs()

@@ -8,7 +8,7 @@ from pathlib import Path as FsPath
 from typing import Any
 
 from ocp.files import atomic_write_text
-from scenarios.longrange_report import is_longrange_summary, longrange_section
+from scenarios.longrange.report import is_longrange_summary, longrange_section
 from scenarios.sweep_report import readme_section as sweeps_readme_section
 
 

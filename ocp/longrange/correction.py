@@ -28,8 +28,8 @@ re-plan, for windows of W cycles:
    is paid after it), and re-plans with energy and a terminal cost alone were seen to fall
    behind window after window (35 μm short of a 100 μm line);
 2. synthesise the window's field cycle by cycle (:mod:`ocp.longrange.synthesis`) and
-   re-simulate each cycle with CVODES (:func:`models.simulate.simulate_nd`) from the state
-   reached;
+   re-simulate each cycle (:func:`ocp.verdict.resimulate_fields_nd`, the one re-simulation
+   entry point) from the state reached;
 3. record how far the cycle model's prediction of the window's end (from the window's
    start pose, under the window's controls) is from the re-simulated end, and how far the
    swimmer was from the plan in force: the drift the re-plans remove.
@@ -50,15 +50,20 @@ from typing import Any
 
 import numpy as np
 
-from models.simulate import simulate_nd
 from models.swimmer import SwimmerModel
+from ocp.interrupts import check_stop, stop_on_signals
 from ocp.longrange.cycles import CycleNLP, CycleSolution, rollout
 from ocp.longrange.family import OUTPUTS, GaitFamily
 from ocp.longrange.synthesis import cycle_fields
+from ocp.progress import Progress
+from ocp.verdict import resimulate_fields_nd
 
 
 ANCHORS: tuple[str, ...] = ("measured", "planned")
 """What a cycle's field is rotated to (see :class:`WindowSettings`)."""
+PROGRESS_WINDOWS: int = 10
+"""Windows between two progress lines of the loop (50 cycles at W = 5: a line every few
+seconds on the 50 mT moves)."""
 
 
 @dataclass(frozen=True)
@@ -150,6 +155,86 @@ class Correction:
         }
 
 
+@dataclass
+class _Loop:
+    """The correction loop's state (nondimensional; see :func:`correct`)."""
+
+    U: np.ndarray
+    sigma: np.ndarray
+    theta_anchor: np.ndarray
+    H: np.ndarray
+    Z: np.ndarray
+    X_plan: np.ndarray
+    X_nom_ext: np.ndarray
+    z: np.ndarray
+    windows: list[dict[str, Any]] = field(default_factory=list)
+    replan_cpu: float = 0.0
+    sim_cpu: float = 0.0
+    failed: int = 0
+
+
+def _log_mu(family: GaitFamily, U: np.ndarray) -> float:
+    """Σ log μ(u_k) of the controls U (the open-loop growth a plan uses up)."""
+    return float(np.sum(family.evaluate(U[:, 0], U[:, 1])[:, OUTPUTS.index("log_growth")])) if len(U) else 0.0
+
+
+def _replan(family: GaitFamily, mpc: CycleNLP, loop: _Loop, nominal: CycleSolution, k0: int, pose: np.ndarray, record: dict[str, Any],
+            *, eps_replan: float, eps_end: float, a_max: float, smoothness: float, log_growth_budget: float, w_T: float,
+            w_track: float) -> None:
+    """Re-plan the next M cycles from ``pose`` (step 1 of the module doc), in place."""
+    K, M = nominal.K, mpc.K
+    c0 = time.process_time()
+    U_ext = np.vstack([loop.U[k0 : k0 + M], np.zeros((max(0, k0 + M - K), 2))])
+    X_guess = rollout(family, pose, U_ext)
+    sig_guess = np.concatenate([loop.sigma[k0 : k0 + M], np.full(max(0, k0 + M - K), mpc.S)])
+    at_end = k0 + M >= K
+    # the growth budget left, shared out over the cycles left (never below the plan's own use)
+    left = log_growth_budget - _log_mu(family, loop.U[:k0])
+    budget = max(_log_mu(family, U_ext), left * min(1.0, M / (K - k0))) if np.isfinite(left) else float("inf")
+    sol = mpc.solve(
+        (X_guess, U_ext, sig_guess), pose, theta_free=False, eps_plan=eps_replan,
+        eps_end=eps_end if at_end else None, a_max=a_max, smoothness=smoothness, log_growth_budget=budget,
+        u_prev=loop.U[k0 - 1], w_prev=(1.0, 1.0), X_nom=None if at_end else nominal.X[k0 + M], w_T=0.0 if at_end else w_T,
+        idle_from=(K - k0) if k0 + M > K else None, sigma_min=float(loop.sigma[k0 - 1]),
+        X_ref=loop.X_nom_ext[k0 : k0 + M + 1], w_track=w_track,
+    )
+    loop.replan_cpu += time.process_time() - c0
+    m = min(M, K - k0)
+    record.update({"replan_status": sol.status, "replan_iterations": sol.iterations, "replan_cpu_s": sol.cpu_s})
+    if sol.usable:
+        loop.U[k0 : k0 + m] = sol.U[:m]
+        loop.sigma[k0 : k0 + m] = sol.sigma[:m]
+        loop.X_plan[k0 : k0 + m + 1] = sol.X[: m + 1]
+    else:
+        loop.failed += 1
+
+
+def _simulate_window(family: GaitFamily, model: SwimmerModel, loop: _Loop, t: np.ndarray, k0: int, k1: int, anchor: str,
+                     record: dict[str, Any]) -> bool:
+    """Synthesise and re-simulate cycles k0 … k1−1 one by one from the state reached (step 2),
+    each cycle's field rotated to its anchor heading; False when an integration failed (a
+    stop request is honoured between cycles, and before a failure is recorded)."""
+    n = family.n_intervals
+    c0 = time.process_time()
+    try:
+        for k in range(k0, k1):
+            check_stop("correction")
+            loop.theta_anchor[k] = loop.z[2] if anchor == "measured" else loop.X_plan[k, 2]
+            rows = cycle_fields(family, loop.U[k : k + 1], loop.theta_anchor[k : k + 1])
+            i0, i1 = k * n, (k + 1) * n
+            loop.H[i0:i1] = rows
+            res = resimulate_fields_nd(model, loop.z, t[i0 : i1 + 1], rows, frame="lab", kind="pwc")
+            loop.Z[i0 : i1 + 1] = res.Z
+            if not res.success:
+                check_stop("correction")
+                record["simulation"] = res.message
+                return False
+            loop.z = res.Z[-1].copy()
+    finally:
+        loop.sim_cpu += time.process_time() - c0
+    return True
+
+
 def correct(
     family: GaitFamily,
     model: SwimmerModel,
@@ -170,100 +255,62 @@ def correct(
     """Run the loop of the module doc over the nominal plan's K cycles, then the field-off
     tail of the time grid ``t`` (τ), from the full state Z0 (ℓ, rad). The nominal was planned
     in the tube ``eps_plan``; the re-plans keep their bands in ``eps_replan`` (default the
-    same), which may be wider: room to absorb what the cycle model did not see."""
+    same), which may be wider: room to absorb what the cycle model did not see. A stop
+    request raises StopRequested between cycles (and stops a re-plan's Ipopt)."""
     eps_rp = eps_plan if eps_replan is None else float(eps_replan)
     cpu0, t0 = time.process_time(), time.perf_counter()
-    K, n, M, W = nominal.K, family.n_intervals, mpc.K, settings.window
-    U = nominal.U.copy()
-    sigma_track = nominal.sigma.copy()
-    theta_anchor = np.zeros(K)
-    H_all = np.zeros((len(t) - 1, 2))
+    K, M, W = nominal.K, mpc.K, settings.window
     Z_all = np.full((len(t), model.nx), np.nan)
     Z_all[0] = Z0
-    z = np.asarray(Z0, dtype=float).copy()
-    windows: list[dict[str, Any]] = []
-    replan_cpu = sim_cpu = 0.0
-    failed = 0
-    w_T = settings.terminal_weight / max(eps_plan, 1e-12) ** 2
-    w_track = settings.track_weight / max(eps_plan, 1e-12) ** 2
-    X_nom_ext = np.vstack([nominal.X, np.repeat(nominal.X[-1:], M, axis=0)])  # idle past the end
-    X_plan = nominal.X.copy()  # the poses of the plan in force (nominal, then each re-plan's)
-    log_mu = lambda UU: float(np.sum(family.evaluate(UU[:, 0], UU[:, 1])[:, OUTPUTS.index("log_growth")])) if len(UU) else 0.0  # noqa: E731
+    loop = _Loop(U=nominal.U.copy(), sigma=nominal.sigma.copy(), theta_anchor=np.zeros(K), H=np.zeros((len(t) - 1, 2)), Z=Z_all,
+                 X_plan=nominal.X.copy(), X_nom_ext=np.vstack([nominal.X, np.repeat(nominal.X[-1:], M, axis=0)]),
+                 z=np.asarray(Z0, dtype=float).copy())
+    tol = max(eps_plan, 1e-12)
+    weights = {"w_T": settings.terminal_weight / tol**2, "w_track": settings.track_weight / tol**2}
+    meter = Progress("correction", K, None, "cycles re-simulated")
     ok = True
-    k0 = 0
-    while k0 < K:
-        k1 = min(K, k0 + W)
-        pose = z[0:3].copy()
-        if settings.anchor == "planned":  # the field's frame, not the body's, is the pose's heading
-            pose[2] = X_plan[k0, 2]
-        record: dict[str, Any] = {"k0": k0, "cycles": k1 - k0}
-        deviation = float(np.linalg.norm(z[0:2] - X_plan[k0, 0:2]))
-        record["deviation_ell"] = deviation
-        if k0 > 0 and deviation > settings.replan_threshold * max(eps_plan, 1e-12):
-            c0 = time.process_time()
-            U_ext = np.vstack([U[k0 : k0 + M], np.zeros((max(0, k0 + M - K), 2))])
-            X_guess = rollout(family, pose, U_ext)
-            sig_guess = np.concatenate([sigma_track[k0 : k0 + M], np.full(max(0, k0 + M - K), mpc.S)])
-            at_end = k0 + M >= K
-            # the growth budget left, shared out over the cycles left (never below the plan's own use)
-            left = log_growth_budget - log_mu(U[:k0])
-            budget = max(log_mu(U_ext), left * min(1.0, M / (K - k0))) if np.isfinite(left) else float("inf")
-            sol = mpc.solve(
-                (X_guess, U_ext, sig_guess), pose, theta_free=False, eps_plan=eps_rp,
-                eps_end=eps_end if at_end else None, a_max=a_max, smoothness=smoothness, log_growth_budget=budget,
-                u_prev=U[k0 - 1], w_prev=(1.0, 1.0), X_nom=None if at_end else nominal.X[k0 + M], w_T=0.0 if at_end else w_T,
-                idle_from=(K - k0) if k0 + M > K else None, sigma_min=float(sigma_track[k0 - 1]),
-                X_ref=X_nom_ext[k0 : k0 + M + 1], w_track=w_track,
-            )
-            replan_cpu += time.process_time() - c0
-            m = min(M, K - k0)
-            record.update({"replan_status": sol.status, "replan_iterations": sol.iterations, "replan_cpu_s": sol.cpu_s})
-            if sol.usable:
-                U[k0 : k0 + m] = sol.U[:m]
-                sigma_track[k0 : k0 + m] = sol.sigma[:m]
-                X_plan[k0 : k0 + m + 1] = sol.X[: m + 1]
-            else:
-                failed += 1
-        X_pred = rollout(family, pose, U[k0:k1])
-        c0 = time.process_time()
-        for k in range(k0, k1):  # each cycle's field rotated to the heading it starts at
-            theta_anchor[k] = z[2] if settings.anchor == "measured" else X_plan[k, 2]
-            rows = cycle_fields(family, U[k : k + 1], theta_anchor[k : k + 1])
-            i0, i1 = k * n, (k + 1) * n
-            H_all[i0:i1] = rows
-            res = simulate_nd(model, z, t[i0 : i1 + 1], rows, frame="lab", kind="pwc")
-            Z_all[i0 : i1 + 1] = res.Z
-            if not res.success:
-                ok = False
-                record["simulation"] = res.message
+    with stop_on_signals():
+        for k0 in range(0, K, W):
+            k1 = min(K, k0 + W)
+            pose = loop.z[0:3].copy()
+            if settings.anchor == "planned":  # the field's frame, not the body's, is the pose's heading
+                pose[2] = loop.X_plan[k0, 2]
+            deviation = float(np.linalg.norm(loop.z[0:2] - loop.X_plan[k0, 0:2]))
+            record: dict[str, Any] = {"k0": k0, "cycles": k1 - k0, "deviation_ell": deviation}
+            if k0 > 0 and deviation > settings.replan_threshold * tol:
+                check_stop("correction")
+                _replan(family, mpc, loop, nominal, k0, pose, record, eps_replan=eps_rp, eps_end=eps_end, a_max=a_max,
+                        smoothness=smoothness, log_growth_budget=log_growth_budget, **weights)
+            X_pred = rollout(family, pose, loop.U[k0:k1])
+            ok = _simulate_window(family, model, loop, t, k0, k1, settings.anchor, record)
+            loop.windows.append(record)
+            if not ok:
                 break
-            z = res.Z[-1].copy()
-        sim_cpu += time.process_time() - c0
-        if not ok:
-            windows.append(record)
-            break
-        record.update({
-            "predicted_end": X_pred[-1].tolist(),
-            "simulated_end": z[0:3].tolist(),
-            "drift_ell": float(np.linalg.norm(z[0:2] - X_pred[-1, 0:2])),
-            "drift_rad": float(z[2] - X_pred[-1, 2]),
-        })
-        windows.append(record)
-        if progress is not None and (len(windows) % 10 == 0 or k1 == K):
-            progress(f"correction: {k1}/{K} cycles re-simulated, last window's drift {record['drift_ell']:.3g} l")
-        k0 = k1
-    i_end = K * n
-    if ok and len(t) - 1 > i_end:  # the field-off tail
-        c0 = time.process_time()
-        res = simulate_nd(model, z, t[i_end:], np.zeros((len(t) - 1 - i_end, 2)), frame="lab", kind="pwc")
-        sim_cpu += time.process_time() - c0
-        Z_all[i_end:] = res.Z
-        ok = bool(res.success)
+            z = loop.z
+            record.update({"predicted_end": X_pred[-1].tolist(), "simulated_end": z[0:3].tolist(),
+                           "drift_ell": float(np.linalg.norm(z[0:2] - X_pred[-1, 0:2])), "drift_rad": float(z[2] - X_pred[-1, 2])})
+            if progress is not None and (len(loop.windows) % PROGRESS_WINDOWS == 0 or k1 == K):
+                progress(f"{meter.line(k1)}; last window's drift {record['drift_ell']:.3g} l")
+        ok = ok and _tail(model, loop, t, K * family.n_intervals)
     return Correction(
-        U=U, theta_anchor=theta_anchor, H_lab=H_all, Z=Z_all, success=ok, windows=windows,
+        U=loop.U, theta_anchor=loop.theta_anchor, H_lab=loop.H, Z=loop.Z, success=ok, windows=loop.windows,
         cpu_s=time.process_time() - cpu0, wall_s=time.perf_counter() - t0,
-        replan_cpu_s=replan_cpu, simulate_cpu_s=sim_cpu, failed_replans=failed,
+        replan_cpu_s=loop.replan_cpu, simulate_cpu_s=loop.sim_cpu, failed_replans=loop.failed,
     )
+
+
+def _tail(model: SwimmerModel, loop: _Loop, t: np.ndarray, i_end: int) -> bool:
+    """The field-off tail of the grid after the last cycle's interval ``i_end``."""
+    if len(t) - 1 <= i_end:
+        return True
+    check_stop("correction")
+    c0 = time.process_time()
+    res = resimulate_fields_nd(model, loop.z, t[i_end:], np.zeros((len(t) - 1 - i_end, 2)), frame="lab", kind="pwc")
+    loop.sim_cpu += time.process_time() - c0
+    loop.Z[i_end:] = res.Z
+    if not res.success:
+        check_stop("correction")
+    return bool(res.success)
 
 
 __all__ = ["Correction", "WindowSettings", "correct"]

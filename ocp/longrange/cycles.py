@@ -38,14 +38,16 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from models.frames import compose, compose_sym, rotate
+from ocp.interrupts import StopRequested
 from ocp.longrange.family import OUTPUTS, GaitFamily
-from ocp.solver import ACCEPTED_STATUSES, IpoptOptions
+from ocp.nlp import ACCEPTED_STATUSES, IpoptOptions, IterationCallback, build_ipopt, run_nlp
 
 NX: int = 3
 """Pose (x, y, θ)."""
@@ -67,14 +69,6 @@ OBJECTIVES: tuple[str, ...] = ("energy", "progress")
 PROGRESS_ENERGY_WEIGHT: float = 1e-4
 """Weight of the energy (and smoothness) beside progress in the "progress" objective: enough
 to pick, among the fastest schedules, a smooth one of little energy."""
-
-
-def compose(pose: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """X ⊕ g for poses (…, 3) and rigid motions (…, 3) (any consistent length unit)."""
-    pose = np.asarray(pose, dtype=float)
-    g = np.asarray(g, dtype=float)
-    c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-    return np.stack([pose[..., 0] + c * g[..., 0] - s * g[..., 1], pose[..., 1] + s * g[..., 0] + c * g[..., 1], pose[..., 2] + g[..., 2]], axis=-1)
 
 
 def rollout(family: GaitFamily, X0: np.ndarray, U: np.ndarray) -> np.ndarray:
@@ -136,61 +130,6 @@ PARAMETERS: tuple[str, ...] = (
 tracking term follow them in the parameter vector."""
 
 
-class _BestFeasible(ca.Callback):
-    """Ipopt's iteration callback: keeps the iterate of least objective among those that
-    satisfy the constraints to FEASIBILITY_TOL (Ipopt returns its last iterate, which at an
-    iteration cap need not be feasible)."""
-
-    def __init__(self, n_x: int, n_g: int) -> None:
-        ca.Callback.__init__(self)
-        self.n_x, self.n_g = n_x, n_g
-        self.reset(np.zeros(n_x), np.zeros(n_x), np.zeros(n_g), np.zeros(n_g))
-        self.construct("best_feasible", {})
-
-    def reset(self, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> None:
-        """Before a solve: its bounds, nothing kept."""
-        self.bounds = (lbx, ubx, lbg, ubg)
-        self.best: tuple[float, np.ndarray, float] | None = None
-
-    def get_n_in(self) -> int:
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self) -> int:
-        return 1
-
-    def get_name_in(self, i: int) -> str:
-        return ca.nlpsol_out(i)
-
-    def get_name_out(self, i: int) -> str:
-        return "ret"
-
-    def get_sparsity_in(self, i: int) -> ca.Sparsity:
-        name = ca.nlpsol_out(i)
-        if name == "f":
-            return ca.Sparsity.scalar()
-        if name in ("x", "lam_x"):
-            return ca.Sparsity.dense(self.n_x)
-        if name in ("g", "lam_g"):
-            return ca.Sparsity.dense(self.n_g)
-        return ca.Sparsity(0, 0)
-
-    def eval(self, arg: list[Any]) -> list[Any]:
-        x = np.asarray(arg[ca.nlpsol_out().index("x")], dtype=float).ravel()
-        g = np.asarray(arg[ca.nlpsol_out().index("g")], dtype=float).ravel()
-        f = float(arg[ca.nlpsol_out().index("f")])
-        viol = _violation(x, g, *self.bounds)
-        if viol <= FEASIBILITY_TOL and (self.best is None or f < self.best[0]):
-            self.best = (f, x.copy(), viol)
-        return [0]
-
-
-def _violation(x: np.ndarray, g: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
-    """Largest violation of a bound or constraint row (inf when not finite)."""
-    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(g))):
-        return math.inf
-    return max(float(np.max(np.maximum(lbg - g, g - ubg), initial=0.0)), float(np.max(np.maximum(lbx - x, x - ubx), initial=0.0)), 0.0)
-
-
 class CycleNLP:
     """The cycle-scale NLP for K cycles, built once and solved for any bounds and parameters.
 
@@ -222,9 +161,8 @@ class CycleNLP:
         q = ca.SX.sym("q", 1)
         Xk, uk, sk, Xn = v[0:NX], v[NX : NX + NU], v[NX + NU], v[NX + NU + 1 :]
         f = fam(uk)
-        c, s = ca.cos(Xk[2]), ca.sin(Xk[2])
-        nxt = ca.vertcat(Xk[0] + c * f[0] - s * f[1], Xk[1] + s * f[0] + c * f[1], Xk[2] + f[2])
-        centre = ca.vertcat(Xk[0] + c * f[5] - s * f[6], Xk[1] + s * f[5] + c * f[6])
+        nxt = compose_sym(Xk, f[0:3])  # X_k ⊕ g(u_k)
+        centre = compose_sym(Xk, ca.vertcat(f[5], f[6], 0.0))[0:2]  # p_k + r_θk c(u_k)
         gap = centre - path_p(sk * self.S)
         radius = q[0] - f[4]
         cyc = ca.Function("cycle", [v, q], [ca.vertcat(Xn - nxt, ca.sumsqr(gap) - radius**2, f[4] - q[0])])
@@ -256,10 +194,10 @@ class CycleNLP:
         )
         end_gap = X[0:2, K] - path_p(self.S)
         g = ca.vertcat(ca.vec(G_cyc), (Sg[1:] - Sg[:-1]).T, ca.sumsqr(end_gap), ca.sum2(EG[1, :]))
-        opts = ipopt.nlpsol_options()
-        self._best = _BestFeasible(n_w, int(g.numel()))
-        opts["iteration_callback"] = self._best
-        self.solver = ca.nlpsol("cycles", "ipopt", {"x": w, "p": p, "f": f_obj, "g": g}, opts)
+        self.log: Callable[[str], None] | None = None
+        self.callback = IterationCallback(n_w, int(g.numel()), report=self._report, keep_best_feasible=True,
+                                          feasibility_tol=FEASIBILITY_TOL, name="cycles_iteration")
+        self.solver = build_ipopt("cycles", {"x": w, "p": p, "f": f_obj, "g": g}, ipopt, self.callback)
         self.n_w, self.ng = n_w, int(g.numel())
         self.build_wall_s = time.perf_counter() - t0
 
@@ -274,6 +212,52 @@ class CycleNLP:
         a = (K + 1) * NX
         b = a + K * NU
         return w[0:a].reshape(K + 1, NX), w[a:b].reshape(K, NU), w[b:]
+
+    def _report(self, info: dict[str, float]) -> None:
+        """Ipopt's progress (every PROGRESS_EVERY iterations) to ``self.log``, when set."""
+        if self.log is not None:
+            self.log(f"cycle-scale plan: Ipopt iteration {info['iteration']:.0f}, objective {info['objective']:.6g}, "
+                     f"constraint violation {info['constraint_violation']:.3g}, {info['elapsed_s']:.1f} s")
+
+    def bounds(self, X0: np.ndarray, theta_guess: float, *, theta_free: bool, eps_end: float | None, a_max: float,
+               log_growth_budget: float, idle_from: int | None, sigma_min: float) -> tuple[np.ndarray, ...]:
+        """(lbx, ubx, lbg, ubg) of a solve (see :meth:`solve`)."""
+        K = self.K
+        lbX = np.full((K + 1, NX), -np.inf)
+        ubX = np.full((K + 1, NX), np.inf)
+        lbX[0], ubX[0] = X0, X0
+        if theta_free:  # within half a turn of the guess (the heading is an angle: no need to wander)
+            lbX[0, 2], ubX[0, 2] = theta_guess - math.pi, theta_guess + math.pi
+        lbU = np.tile([-1.0, 0.0], (K, 1))
+        ubU = np.tile([1.0, a_max], (K, 1))
+        if idle_from is not None and idle_from < K:
+            lbU[idle_from:] = 0.0
+            ubU[idle_from:] = 0.0
+        s_lo = min(max(sigma_min / self.S, 0.0), 1.0)
+        lbS, ubS = np.full(K, s_lo), np.ones(K)
+        per_l = np.concatenate([np.zeros(NX), [-np.inf, -np.inf]])
+        per_u = np.concatenate([np.zeros(NX), [0.0, 0.0]])
+        lbg = np.concatenate([np.tile(per_l, K), np.zeros(K - 1), [-np.inf, -np.inf]])
+        ubg = np.concatenate([np.tile(per_u, K), np.full(K - 1, np.inf), [np.inf if eps_end is None else eps_end**2, log_growth_budget]])
+        return self.pack(lbX, lbU, lbS), self.pack(ubX, ubU, ubS), lbg, ubg
+
+    def parameters(self, *, objective: str, eps_plan: float, smoothness: float, u_prev: np.ndarray, w_prev: tuple[float, float],
+                   X_nom: np.ndarray | None, w_T: float, X_ref: np.ndarray | None, w_track: float) -> np.ndarray:
+        """The parameter vector of a solve (see :meth:`solve`)."""
+        if objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+        c_energy, c_progress = (1.0, 0.0) if objective == "energy" else (PROGRESS_ENERGY_WEIGHT, 1.0)
+        values = {
+            "s_prev": u_prev[0], "a_prev": u_prev[1], "w_prev_s": w_prev[0], "w_prev_a": w_prev[1],
+            "x_nom": 0.0, "y_nom": 0.0, "theta_nom": 0.0, "w_T": w_T, "c_energy": c_energy, "rho": smoothness,
+            "eps_plan": eps_plan, "c_progress": c_progress, "w_track": w_track,
+        }
+        if X_nom is not None:
+            values.update({"x_nom": X_nom[0], "y_nom": X_nom[1], "theta_nom": X_nom[2]})
+        X_ref = np.zeros((self.K + 1, NX)) if X_ref is None else np.asarray(X_ref, dtype=float)
+        if X_ref.shape != (self.K + 1, NX):
+            raise ValueError(f"X_ref must have shape {(self.K + 1, NX)}, got {X_ref.shape}")
+        return np.concatenate([[values[k] for k in PARAMETERS], X_ref.ravel()]).astype(float)  # pose-major, as w
 
     def solve(
         self,
@@ -295,66 +279,37 @@ class CycleNLP:
         sigma_min: float = 0.0,
         X_ref: np.ndarray | None = None,
         w_track: float = 0.0,
+        log: Callable[[str], None] | None = None,
     ) -> CycleSolution:
         """Solve from ``guess`` = (X, U, σ) (σ in τ); X0 the start pose (θ free if asked);
         the step from ``u_prev`` weighted by ``w_prev`` (steer, amplitude; the default starts
         from rest, a = 0); cycles from ``idle_from`` on are idle (a = 0); ``eps_end`` None
         drops the end row; Σ log μ ≤ ``log_growth_budget``; ``X_ref`` (K+1, 3) the poses the
-        tracking term of weight ``w_track`` pulls towards."""
-        if objective not in OBJECTIVES:
-            raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
-        K = self.K
-        lbX = np.full((K + 1, NX), -np.inf)
-        ubX = np.full((K + 1, NX), np.inf)
-        lbX[0], ubX[0] = X0, X0
-        if theta_free:  # within half a turn of the guess (the heading is an angle: no need to wander)
-            th = float(guess[0][0, 2])
-            lbX[0, 2], ubX[0, 2] = th - math.pi, th + math.pi
-        lbU = np.tile([-1.0, 0.0], (K, 1))
-        ubU = np.tile([1.0, a_max], (K, 1))
-        if idle_from is not None and idle_from < K:
-            lbU[idle_from:] = 0.0
-            ubU[idle_from:] = 0.0
-        s_lo = min(max(sigma_min / self.S, 0.0), 1.0)
-        lbS, ubS = np.full(K, s_lo), np.ones(K)
-        lbx = self.pack(lbX, lbU, lbS)
-        ubx = self.pack(ubX, ubU, ubS)
-        per_l = np.concatenate([np.zeros(NX), [-np.inf, -np.inf]])
-        per_u = np.concatenate([np.zeros(NX), [0.0, 0.0]])
-        lbg = np.concatenate([np.tile(per_l, K), np.zeros(K - 1), [-np.inf, -np.inf]])
-        ubg = np.concatenate([np.tile(per_u, K), np.full(K - 1, np.inf), [np.inf if eps_end is None else eps_end**2, log_growth_budget]])
-        c_energy, c_progress = (1.0, 0.0) if objective == "energy" else (PROGRESS_ENERGY_WEIGHT, 1.0)
-        values = {
-            "s_prev": u_prev[0], "a_prev": u_prev[1], "w_prev_s": w_prev[0], "w_prev_a": w_prev[1],
-            "x_nom": 0.0, "y_nom": 0.0, "theta_nom": 0.0, "w_T": w_T, "c_energy": c_energy, "rho": smoothness,
-            "eps_plan": eps_plan, "c_progress": c_progress, "w_track": w_track,
-        }
-        if X_nom is not None:
-            values.update({"x_nom": X_nom[0], "y_nom": X_nom[1], "theta_nom": X_nom[2]})
-        if X_ref is None:
-            X_ref = np.zeros((K + 1, NX))
-        X_ref = np.asarray(X_ref, dtype=float)
-        if X_ref.shape != (K + 1, NX):
-            raise ValueError(f"X_ref must have shape {(K + 1, NX)}, got {X_ref.shape}")
-        p = np.concatenate([[values[k] for k in PARAMETERS], X_ref.ravel()]).astype(float)  # pose-major, as w
+        tracking term of weight ``w_track`` pulls towards; ``log`` gets Ipopt's progress.
+
+        Through :func:`ocp.nlp.run_nlp`: a stop request stops Ipopt and raises StopRequested
+        (its iterate is never returned as a plan). At an iteration cap on an infeasible
+        iterate, the best feasible iterate seen is returned."""
+        p = self.parameters(objective=objective, eps_plan=eps_plan, smoothness=smoothness, u_prev=u_prev, w_prev=w_prev,
+                            X_nom=X_nom, w_T=w_T, X_ref=X_ref, w_track=w_track)
+        lbx, ubx, lbg, ubg = self.bounds(X0, float(guess[0][0, 2]), theta_free=theta_free, eps_end=eps_end, a_max=a_max,
+                                         log_growth_budget=log_growth_budget, idle_from=idle_from, sigma_min=sigma_min)
         X, U, sig = guess
         x0 = np.clip(self.pack(X, U, np.asarray(sig) / self.S), lbx, ubx)
-        cpu0, t0 = time.process_time(), time.perf_counter()
-        self._best.reset(lbx, ubx, lbg, ubg)
-        res = self.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-        st = self.solver.stats()
-        xo = np.asarray(res["x"], dtype=float).ravel()
-        fo = float(res["f"])
-        viol = _violation(xo, np.asarray(res["g"], dtype=float).ravel(), lbx, ubx, lbg, ubg)
-        status = str(st.get("return_status", "unknown"))
-        best = self._best.best
-        if status not in ACCEPTED_STATUSES and viol > FEASIBILITY_TOL and best is not None:
-            fo, xo, viol = best  # stopped at a cap on an infeasible iterate: the best feasible one seen
+        self.log = log
+        try:
+            run = run_nlp(self.solver, x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, callback=self.callback)
+        finally:
+            self.log = None
+        if run.interrupted:
+            raise StopRequested(f"stop requested during a cycle-scale solve ({run.iterations} Ipopt iterations)")
+        status, xo, fo, viol = run.return_status, run.x, run.f, run.max_violation
+        if status not in ACCEPTED_STATUSES and viol > FEASIBILITY_TOL and run.best_feasible is not None:
+            fo, xo, viol = run.best_feasible  # stopped at a cap on an infeasible iterate: the best feasible one seen
         Xo, Uo, So = self.unpack(xo)
         return CycleSolution(
-            X=Xo, U=Uo, sigma=So * self.S, status=status, success=status in ACCEPTED_STATUSES,
-            iterations=int(st.get("iter_count", -1)), objective=fo,
-            cpu_s=time.process_time() - cpu0, wall_s=time.perf_counter() - t0, max_violation=viol,
+            X=Xo, U=Uo, sigma=So * self.S, status=status, success=status in ACCEPTED_STATUSES, iterations=run.iterations,
+            objective=fo, cpu_s=run.cpu_s, wall_s=run.wall_s, max_violation=viol,
         )
 
 
@@ -385,9 +340,7 @@ def initial_guess(
     X[:K, 2] = theta
     X[K, 2] = theta[-1] + F[-1, 2]
     pts = np.column_stack([np.interp(sig, curve_t, curve_p[:, 0]), np.interp(sig, curve_t, curve_p[:, 1])])
-    c, s = np.cos(theta), np.sin(theta)
-    X[:K, 0] = pts[:, 0] - (c * F[:, 5] - s * F[:, 6])
-    X[:K, 1] = pts[:, 1] - (s * F[:, 5] + c * F[:, 6])
+    X[:K, 0:2] = pts - rotate(F[:, 5:7], theta)  # the band centre r_θ c(u) on the curve
     X[K, 0:2] = curve_p[-1]
     X[0, 0:2] = X0[0:2]
     if not theta_free:
@@ -395,20 +348,4 @@ def initial_guess(
     return X, U, sig
 
 
-def straight_speed(family: GaitFamily, a_max: float, wiggle_max: float, n: int = 41) -> tuple[float, float, float]:
-    """The fastest cycle that does not turn, at an amplitude ≤ a_max whose band half-width is
-    ≤ ``wiggle_max`` (ℓ): (distance per cycle ℓ, its amplitude, its steer); distance 0 when
-    no such cycle exists. Searched on n amplitudes, the steer by bisection."""
-    best = (0.0, 0.0, 0.0)
-    for a in np.linspace(0.0, a_max, n)[1:]:
-        s = family.straight_steer(float(a))
-        if s is None:
-            continue
-        f = family.evaluate(s, a)[0]
-        d = float(np.hypot(f[0], f[1]))
-        if f[4] <= wiggle_max and d > best[0]:
-            best = (d, float(a), float(s))
-    return best
-
-
-__all__ = ["CYCLE_IPOPT", "FEASIBILITY_TOL", "PARAMETERS", "WINDOW_IPOPT", "CycleNLP", "CycleSolution", "compose", "initial_guess", "rollout", "straight_speed"]
+__all__ = ["CYCLE_IPOPT", "FEASIBILITY_TOL", "PARAMETERS", "WINDOW_IPOPT", "CycleNLP", "CycleSolution", "initial_guess", "rollout"]

@@ -64,6 +64,8 @@ from models.params import SwimmerParams
 from models.simulate import simulate_nd
 from models.swimmer import SwimmerModel, as_model
 from ocp.files import atomic_write_text, to_json
+from ocp.interrupts import check_stop, stop_on_signals
+from ocp.progress import Progress
 
 AMPLITUDE_NODES: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0)
 """Amplitudes a at which the family is measured (a = 0, no field, is the exact zero)."""
@@ -188,6 +190,7 @@ def steady_cycle(
     for k in range(1, ORBIT_MAX_CYCLES + 1):
         res = simulate_nd(model, np.concatenate([[0.0, 0.0, 0.0], alpha]), t_cycle, H_start, frame="lab", kind="pwc")
         if not res.success:
+            check_stop("the family fit")  # a failure a stop signal caused is no finding
             raise ValueError(f"CVODES failed on a cycle of the family: {res.message}")
         Z = res.Z
         step = float(np.max(np.abs(Z[-1, 3:] - alpha)))
@@ -221,6 +224,7 @@ def open_loop_multiplier(model: SwimmerModel, t_cycle: np.ndarray, H_start: np.n
         zp[2 + j] += MULTIPLIER_STEP
         res = simulate_nd(model, zp, t_cycle, H_start, frame="lab", kind="pwc")
         if not res.success:
+            check_stop("the family fit")  # a failure a stop signal caused is no finding
             return math.inf
         J[:, j] = (res.Z[-1, 2:] - z_end[2:]) / MULTIPLIER_STEP
     return float(np.max(np.abs(np.linalg.eigvals(J))))
@@ -399,6 +403,34 @@ class GaitFamily:
         return cls.from_dict(json.loads(FsPath(path).read_text(encoding="utf-8")))
 
 
+def _measure_nodes(fam: GaitFamily, m: SwimmerModel, progress: Callable[[str], None] | None) -> tuple[np.ndarray, np.ndarray, list[int], list]:
+    """The steady cycle at every node (s, a > 0) of ``fam``'s grid (CVODES): the table of
+    figures, the start shapes, the cycles simulated per node and the unconverged nodes. A
+    stop request is honoured between nodes."""
+    s_nodes, a_nodes, params = fam.s_nodes, fam.a_nodes, fam.params
+    rest = np.asarray(params.rest_angles_rad, dtype=float)
+    table = np.zeros((s_nodes.size, a_nodes.size, len(OUTPUTS)))
+    alpha_nodes = np.tile(rest, (s_nodes.size, a_nodes.size, 1))
+    cycles: list[int] = []
+    unconverged: list[tuple[float, float]] = []
+    meter = Progress("family: steer nodes measured", s_nodes.size, None)
+    for i, s in enumerate(s_nodes):
+        alpha = fam.alpha_guess(s, 1.0)
+        for j in range(a_nodes.size - 1, 0, -1):  # from full amplitude down
+            check_stop("the family fit")
+            a = float(a_nodes[j])
+            fig, _ = steady_cycle(m, fam.t_cycle, fam.field_start(s, a), alpha)
+            table[i, j] = fig.row()
+            alpha_nodes[i, j] = fig.alpha_start
+            alpha = rest + (fig.alpha_start - rest) * float(a_nodes[j - 1]) / a  # guess for the next amplitude down
+            cycles.append(fig.cycles)
+            if not fig.converged:
+                unconverged.append((float(s), a))
+        if progress is not None:
+            progress(f"{meter.line(i + 1)} ({sum(cycles)} cycles so far)")
+    return table, alpha_nodes, cycles, unconverged
+
+
 def fit_family(
     library: Any,
     model: SwimmerModel | SwimmerParams | None = None,
@@ -408,7 +440,8 @@ def fit_family(
     progress: Callable[[str], None] | None = None,
 ) -> GaitFamily:
     """Measure the family's cycles on the node grid (CVODES), interpolate, check it off the
-    nodes (see the module doc).
+    nodes (see the module doc). A stop request (Ctrl-C, SIGTERM) raises StopRequested between
+    two cycle measurements; ``progress`` gets a line per steer node with the time left.
 
     ``library`` is an ``ocp.gait.GaitLibrary`` (anything with ``params``, ``hmax_mT`` and
     ``gaits`` of that contract)."""
@@ -435,30 +468,15 @@ def fit_family(
                      t_cycle, H, alphas, s_nodes, a_nodes, np.zeros((0, 0, len(OUTPUTS))), np.zeros((0, 0, params.n_joints)),
                      e_s, np.zeros(e_s.size), library_digest(library))
     e_unit = np.array([fam.energy_exact(s, 1.0) for s in e_s])
-    table = np.zeros((s_nodes.size, a_nodes.size, len(OUTPUTS)))
-    alpha_nodes = np.tile(np.asarray(params.rest_angles_rad, dtype=float), (s_nodes.size, a_nodes.size, 1))
-    cycles, unconverged = [], []
-    for i, s in enumerate(s_nodes):
-        alpha = fam.alpha_guess(s, 1.0)
-        for j in range(a_nodes.size - 1, 0, -1):  # from full amplitude down
-            a = float(a_nodes[j])
-            fig, _ = steady_cycle(m, t_cycle, fam.field_start(s, a), alpha)
-            table[i, j] = fig.row()
-            alpha_nodes[i, j] = fig.alpha_start
-            rest = np.asarray(params.rest_angles_rad, dtype=float)
-            alpha = rest + (fig.alpha_start - rest) * float(a_nodes[j - 1]) / a  # guess for the next amplitude down
-            cycles.append(fig.cycles)
-            if not fig.converged:
-                unconverged.append((float(s), a))
-        if progress is not None:
-            progress(f"family: steer node {i + 1}/{s_nodes.size} measured ({sum(cycles)} cycles so far)")
-    fam = replace(fam, table=table, alpha_nodes=alpha_nodes, energy_unit=e_unit)
-    checks = []
-    for s, a in check_points:
-        meas = fam.figures_at(s, a, m)
-        pred = fam.evaluate(s, a)[0]
-        checks.append({"s": s, "a": a, "measured": meas.row(), "interpolated": pred.tolist()})
-        cycles.append(meas.cycles)
+    with stop_on_signals():
+        table, alpha_nodes, cycles, unconverged = _measure_nodes(fam, m, progress)
+        fam = replace(fam, table=table, alpha_nodes=alpha_nodes, energy_unit=e_unit)
+        checks = []
+        for s, a in check_points:
+            check_stop("the family fit")
+            meas = fam.figures_at(s, a, m)
+            checks.append({"s": s, "a": a, "measured": meas.row(), "interpolated": fam.evaluate(s, a)[0].tolist()})
+            cycles.append(meas.cycles)
     scale = np.max(np.abs(table), axis=(0, 1))
     scale[scale == 0] = 1.0
     err = np.array([np.abs(np.array(c["measured"]) - np.array(c["interpolated"])) for c in checks]) if checks else np.zeros((1, len(OUTPUTS)))

@@ -1,7 +1,8 @@
 """Figures of a long move (return Figures, never show).
 
 * :func:`overview`: the whole path and its tube, the re-simulated trajectory of the tracked
-  point, the swimmer drawn every few cycles (and the uncorrected plan's trajectory, when it
+  point (at the cycle starts, with its wiggle within the cycles as a light band under the
+  path), the swimmer drawn every few cycles (and the uncorrected plan's trajectory, when it
   was re-simulated: what the correction removes);
 * :func:`distance`: the distance of the tracked point to the path against time, with ε and
   the stroke's own wiggle;
@@ -23,12 +24,18 @@ from matplotlib.animation import FuncAnimation, PillowWriter
 from matplotlib.figure import Figure
 
 from models.swimmer import joint_positions
+from ocp.interrupts import check_stop
 from ocp.plots import PATH_COLOUR, SWIMMER_COLOUR
 
 SNAPSHOTS: int = 14
 """Swimmers drawn along the path in :func:`overview`."""
 TUBE_COLOUR: str = "tab:blue"
 OPEN_LOOP_COLOUR: str = "tab:red"
+WIGGLE_COLOUR: str = "0.55"
+"""Grey of the re-simulated tracked point within the cycles: its wiggle (a few μm either side
+over hundreds of cycles) is a band under the path, not a black stroke over it."""
+WIGGLE_ALPHA: float = 0.45
+"""Opacity of that band."""
 GIF_FRAMES: int = 150
 """Frames of the GIF (at GIF_FPS: ten seconds, whatever the move's length)."""
 GIF_FPS: int = 15
@@ -41,7 +48,7 @@ def _tube(ax: Any, curve: Any, eps: float) -> None:
     for sgn in (1, -1):
         q = p + sgn * eps * n
         ax.plot(q[:, 0], q[:, 1], "-", color=TUBE_COLOUR, lw=0.5, alpha=0.5)
-    ax.plot(p[:, 0], p[:, 1], "-", color=PATH_COLOUR, lw=1.5, label="path")
+    ax.plot(p[:, 0], p[:, 1], "-", color=PATH_COLOUR, lw=1.5, label="path", zorder=2)
 
 
 def _swimmer(ax: Any, params: Any, z: np.ndarray, alpha: float = 1.0) -> None:
@@ -59,8 +66,10 @@ def overview(result: Any, title: str | None = None) -> Figure:
     ol = result.open_loop_xy
     if ol is not None:
         ax.plot(ol[:, 0], ol[:, 1], "--", color=OPEN_LOOP_COLOUR, lw=0.8, label="uncorrected plan, re-simulated")
-    ax.plot(sol.Z[:, 0], sol.Z[:, 1], "-", color=SWIMMER_COLOUR, lw=0.6, label="re-simulated tracked point")
     n = result.family.n_intervals
+    ax.plot(sol.Z[:, 0], sol.Z[:, 1], "-", color=WIGGLE_COLOUR, lw=0.5, alpha=WIGGLE_ALPHA, zorder=1,
+            label="re-simulated tracked point (within the cycles)")
+    ax.plot(sol.Z[::n, 0], sol.Z[::n, 1], "-", color=SWIMMER_COLOUR, lw=0.8, zorder=3, label="re-simulated, at the cycle starts")
     K = result.plan.K
     for j, k in enumerate(np.linspace(0, K, SNAPSHOTS).astype(int)):
         _swimmer(ax, sol.params, sol.Z[min(k * n, len(sol.t) - 1)], alpha=0.35 + 0.65 * (j + 1) / SNAPSHOTS)
@@ -141,6 +150,7 @@ def animate(result: Any, path_gif: str | os.PathLike, n_frames: int = GIF_FRAMES
     _, s_at = curve.distance(s_done[idx])
 
     def frame(j: int) -> list:
+        check_stop("the animation")  # between frames (the GIF is written atomically: nothing half-written)
         ax.clear()
         k = idx[j]
         done = dist_s <= s_at[j]

@@ -16,13 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from models.frames import rotate
 from ocp.longrange.family import GaitFamily
-
-
-def rotation(theta: np.ndarray) -> np.ndarray:
-    """r_θ, shape (…, 2, 2)."""
-    c, s = np.cos(theta), np.sin(theta)
-    return np.stack([np.stack([c, -s], axis=-1), np.stack([s, c], axis=-1)], axis=-2)
 
 
 def cycle_fields(family: GaitFamily, U: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -34,7 +29,7 @@ def cycle_fields(family: GaitFamily, U: np.ndarray, theta: np.ndarray) -> np.nda
     if U.shape[0] == 0:
         return np.zeros((0, 2))
     rows = np.stack([family.field_start(s, a) for s, a in U])  # (K, n, 2) start frame
-    return np.einsum("kij,knj->kni", rotation(theta), rows).reshape(-1, 2)
+    return rotate(rows, theta[:, None]).reshape(-1, 2)  # cycle k's rows turned by r_θk
 
 
 def time_grid(family: GaitFamily, K: int, T: float | None = None, tail_step: float | None = None) -> np.ndarray:
@@ -54,4 +49,4 @@ def energy(t: np.ndarray, H: np.ndarray) -> float:
     return float(np.sum(np.diff(t) * np.sum(np.asarray(H)[: len(t) - 1] ** 2, axis=1)))
 
 
-__all__ = ["cycle_fields", "energy", "rotation", "time_grid"]
+__all__ = ["cycle_fields", "energy", "time_grid"]

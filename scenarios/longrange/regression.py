@@ -5,7 +5,7 @@
 saved beside the long-range results): the verdict, the cycles, the cycle-scale plan's Ipopt
 status, iterations and energy, the energy of the final (corrected) field and the re-simulated
 largest distance to the path. Only ``make regression-update`` writes it (with the other
-regression files); ``tests/test_longrange.py`` recomputes it through the command line.
+regression files); ``tests/test_longrange_run.py`` recomputes it through the command line.
 """
 
 from __future__ import annotations
@@ -16,11 +16,15 @@ from typing import Any
 
 from models.swimmer import build_model
 from ocp.files import atomic_write_text, to_json
-from scenarios.regression import REGRESSION_DIR
+from scenarios.locations import REGRESSION_DIR
+from scenarios.longrange.library import available_strokes, load_family, repo_results
+from scenarios.longrange.run import run_planner
+from scenarios.longrange.spec import get
 
 NAME: str = "longrange_short"
 """The record's name (tests/regression/NAME.json)."""
 SCENARIO_FILE: FsPath = REGRESSION_DIR.parent / "data" / f"{NAME}.toml"
+"""The short move's scenario file (tests/data/)."""
 KEYS: tuple[str, ...] = ("status", "cycles", "plan_status", "plan_iterations", "plan_energy_mT2_s", "energy_mT2_s", "max_distance_um")
 """The figures of ``methods.longrange`` that are pinned."""
 
@@ -32,12 +36,11 @@ def record_of(summary_longrange: dict[str, Any]) -> dict[str, Any]:
 
 def compute() -> dict[str, Any]:
     """Run the planner on the short move (as ``solve`` does) and return its record."""
-    from scenarios.longrange_run import get, load_family, repo_results, run_planner
-
     lsc = get(str(SCENARIO_FILE))
     model = build_model(lsc.base.params)
     family, _ = load_family(lsc, repo_results(), model, log=lambda _s: None)
-    return record_of(run_planner(lsc, family, model, log=lambda _s: None).summary())
+    strokes = available_strokes(lsc, repo_results())
+    return record_of(run_planner(lsc, family, model, log=lambda _s: None, strokes=strokes).summary())
 
 
 def stored() -> dict[str, Any] | None:

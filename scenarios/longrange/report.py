@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path as FsPath
 from typing import Any
 
 
@@ -40,8 +39,8 @@ def longrange_section(summaries: list[tuple[str, dict[str, Any]]]) -> str:
         "smallest tube of the ε study that was followed; *heading growth* how many times a heading error at the start "
         "has grown by the end (open loop); *re-plans* the correction's windows that were re-planned (the swimmer more "
         "than a quarter of the plan's tube off the plan in force), of all windows; times are wall-clock on a shared machine. `longrange.csv` holds the applied "
-        "field (Hx, Hy: lab frame, piecewise constant; H_par, H_perp: its body-frame value at the row's time) and the "
-        "re-simulated trajectory.\n",
+        "field (Hx, Hy: lab frame, piecewise constant; H_par, H_perp: its body-frame value at the row's time; the file's "
+        "first line says so: `# field held per row: Hx,Hy (lab frame)`) and the re-simulated trajectory.\n",
         "| scenario | verdict | Hmax (mT) | ε (μm) | mode | T (s) | cycles | E (mT² s) | max\\|H\\| (mT) | max dist (μm) | "
         "end dist (μm) | wiggle (μm) | ε held (μm) | heading growth | re-plans | planning (s) | correction + re-sim (s) | explicit |",
         "|" + "---|" * 18,
