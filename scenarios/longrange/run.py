@@ -158,16 +158,16 @@ def solve_longrange(lsc: LongRangeScenario, out_root: FsPath, *, gif: bool = Tru
 
     say = log if progress else (lambda _s: None)
     model = build_model(lsc.base.params)
-    family, info = load_family(lsc, out_root, model, log=say)
-    strokes = available_strokes(lsc, out_root)
     summary: dict[str, Any] = {"scenario": lsc.to_dict(), "params": lsc.base.params.to_dict(), "control": "piecewise_constant",
-                               "field_frame_longrange": "lab", "versions": versions(), "methods": {}, "files": {},
-                               "family": family_summary(family, info),
-                               "strokes_at_hand": [s.to_dict() for s in strokes]}
+                               "field_frame_longrange": "lab", "versions": versions(), "methods": {}, "files": {}}
     out = LongRangeRun(lsc.name, FsPath(out_root) / lsc.name, summary)
     partial: dict[str, Any] = {}
     with staged_run(FsPath(out_root) / lsc.name, summary) as run:
         run.on_stop(lambda: _save_interrupted(run.dir, partial, summary))
+        run.enter("stroke family")  # read, or fitted (tens of seconds)
+        family, info = load_family(lsc, out_root, model, log=say)
+        strokes = available_strokes(lsc, out_root)
+        summary.update({"family": family_summary(family, info), "strokes_at_hand": [s.to_dict() for s in strokes]})
         run.enter("explicit method")
         say(f"[{lsc.name}] explicit method (exact tracking) over T = {lsc.base.T_s:.4g} s ...")
         ex = lsc.base.explicit_solution(model)
