@@ -29,6 +29,7 @@ from ocp.longrange import GaitFamily, LongRangeInfeasible, LongRangeResult, Long
 from ocp.longrange import plots as lr_plots
 from ocp.longrange.result import METHOD
 from ocp.plots import timeseries
+from ocp.progress import Progress
 from ocp.solution import Solution
 from scenarios.exit_codes import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_SOLVER_FAILED, EXIT_UNVERIFIED
 from scenarios.figures import save_figures, save_with
@@ -81,6 +82,7 @@ def eps_study(lsc: LongRangeScenario, family: GaitFamily, model: SwimmerModel, l
     """The planner at each ε of the study, from the largest down, until one is not held
     (without the diagnostic re-simulations); one row each."""
     rows = []
+    meter = Progress("tubes done", len(lsc.eps_study_um), None)
     for eps in lsc.eps_study_um:
         st = replace(lsc.settings, eps_um=eps, open_loop_check=False, growth_check=False)
         try:
@@ -91,9 +93,10 @@ def eps_study(lsc: LongRangeScenario, family: GaitFamily, model: SwimmerModel, l
                    "wall_time_s": r.figures.get("wall_time_s")}
         except LongRangeInfeasible as err:
             row = {"eps_um": eps, "status": "infeasible", "reason": str(err)}
-        log(f"[{lsc.name}] eps study: eps = {eps:g} um: {row['status']}"
-            + (f", max distance {row['max_distance_um']:.3g} um" if row.get("max_distance_um") is not None else ""))
         rows.append(row)
+        log(f"[{lsc.name}] eps study: eps = {eps:g} um: {row['status']}"
+            + (f", max distance {row['max_distance_um']:.3g} um" if row.get("max_distance_um") is not None else "")
+            + f" ({meter.line(len(rows))})")
         if row["status"] != "followed":
             break
     return rows
