@@ -8,7 +8,7 @@ from pathlib import Path as FsPath
 from typing import Any
 
 from ocp.files import atomic_write_text
-from scenarios.longrange_report import is_longrange_summary, longrange_section
+from scenarios.longrange.report import is_longrange_summary, longrange_section
 from scenarios.sweep.report import readme_section as sweeps_readme_section
 
 
@@ -44,7 +44,7 @@ def results_table(out_root: FsPath) -> str:
         "|" + "---|" * 16,
     ]
     for name, s in scenario_summaries(out_root):
-        if is_longrange_summary(s):  # in their own table (scenarios/longrange_report.py)
+        if is_longrange_summary(s):  # in their own table (scenarios/longrange/report.py)
             continue
         ex = s.get("methods", {}).get("explicit", {})
         oc = s.get("methods", {}).get("ocp", {})
