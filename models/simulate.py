@@ -52,7 +52,9 @@ class SimulationResult:
     t_fail: float | None = None
 
 
-def _as_grid(t: np.ndarray) -> np.ndarray:
+def time_grid(t: np.ndarray) -> np.ndarray:
+    """``t`` as a flat float array of at least 2 finite, strictly increasing times, or a
+    ValueError naming the first bad pair."""
     grid = np.asarray(t, dtype=float).ravel()
     if grid.size < 2:
         raise ValueError(f"t must have at least 2 times, got {grid.size}")
@@ -64,7 +66,10 @@ def _as_grid(t: np.ndarray) -> np.ndarray:
     return grid
 
 
-def _field_samples(H: np.ndarray, n_times: int, kind: FieldKind) -> np.ndarray:
+def field_samples(H: np.ndarray, n_times: int, kind: FieldKind) -> np.ndarray:
+    """Field rows (K, 2) checked for a grid of ``n_times`` times: K = n_times − 1 for "pwc"
+    (a last row given at the final time is dropped), n_times for "pwl"; a ValueError
+    names a bad shape or a non-finite entry."""
     arr = np.asarray(H, dtype=float)
     if arr.ndim != 2 or arr.shape[1] != 2:
         raise ValueError(f"field samples must have shape (K, 2), got {arr.shape}")
@@ -175,7 +180,7 @@ def simulate_nd(
         raise ValueError(f"frame must be 'body' or 'lab', got {frame!r}")
     if kind not in ("pwc", "pwl"):
         raise ValueError(f"kind must be 'pwc' or 'pwl', got {kind!r}")
-    grid = _as_grid(t)
+    grid = time_grid(t)
     z0 = np.asarray(Z0, dtype=float).ravel()
     if z0.shape != (model.nx,):
         raise ValueError(f"Z0 must have {model.nx} entries, got {z0.shape[0]}")
@@ -188,7 +193,7 @@ def simulate_nd(
         U = np.zeros((K, 4))
     else:
         field_fn = None
-        H = _field_samples(field, grid.size, kind)
+        H = field_samples(field, grid.size, kind)
         if kind == "pwc":
             U = np.hstack([H, np.zeros_like(H)])
         else:
@@ -311,7 +316,7 @@ def simulate(
     z0 = np.asarray(Z0, dtype=float).ravel().copy()
     if z0.shape == (model.nx,):
         z0[:2] /= sc.length_um
-    grid = _as_grid(t) / sc.time_s
+    grid = time_grid(t) / sc.time_s
     if callable(field):
         user = field
 
@@ -338,4 +343,13 @@ def elastic_energy_nd(params: SwimmerParams, alpha: np.ndarray) -> np.ndarray:
     return 0.5 * np.sum(k * (a - rest) ** 2, axis=1)
 
 
-__all__ = ["SimulationResult", "ode_function", "simulate", "simulate_nd", "simulate_steps", "elastic_energy_nd"]
+__all__ = [
+    "SimulationResult",
+    "elastic_energy_nd",
+    "field_samples",
+    "ode_function",
+    "simulate",
+    "simulate_nd",
+    "simulate_steps",
+    "time_grid",
+]
