@@ -32,7 +32,8 @@ integrates many independent steps from given states.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field as dc_field
+from dataclasses import dataclass
+from dataclasses import field as dc_field
 from typing import Any, Literal
 
 import numpy as np
@@ -66,7 +67,7 @@ DEFAULT_TOL: float = 1e-4
 verdict's re-simulation tolerance, 1e-3 ℓ, so the propagator's own error cannot flip a verdict."""
 COARSE_STEP_RATE: float = 5.0
 """ρ·h of a coarse substep (ρ the stiffness bound, 1/τ): inside the scheme's stability disc
-|hλ| ≤ 6.3, with room for shapes stiffer than the bound's grid (a coarse run that goes unstable
+|hλ| ≤ 5.9, with room for shapes stiffer than the bound's grid (a coarse run that goes unstable
 anyway shows as a large estimate and is refined). On the 10 ℓ line (50 mT, 0.22 τ intervals,
 ρ ≤ 37/τ) it gives 2 coarse and 4 fine substeps an interval; the runs there are 3e4 below the
 tolerance, so the rate is set by stability, not accuracy. 4.0 gave 3 coarse substeps there,
@@ -77,7 +78,7 @@ nonlinear transients (strong fields, shapes relaxing from a fold) halving the su
 error by 85–300 instead of 2^8 at ρh ≈ 1–5, and pointwise by as little as 70, so the plain
 estimate fell short of the true error by up to 3× (measured against CVODES at rtol 1e-13 on the
 strong-field cases of tests/test_propagate.py); on smooth runs it is 1.5–1.7× above it, so with
-the factor the estimate is 1.3–20× the true error (≈ 6× typically)."""
+the factor the estimate is 1.7–19× the true error (≈ 6× typically)."""
 MAX_REFINEMENTS: int = 3
 """Doublings beyond the first pair before giving up on the tolerance (8× the first fine run)."""
 MAX_SUBSTEPS_PER_PASS: int = 20_000_000
@@ -536,8 +537,8 @@ def propagate_steps(
 __all__ = [
     "DEFAULT_TOL",
     "PROPAGATOR",
-    "PropagationResult",
     "SCHEME",
+    "PropagationResult",
     "StepsResult",
     "propagate",
     "propagate_nd",

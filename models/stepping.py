@@ -5,7 +5,7 @@ over thousands of substeps per compiled call, and the stiffness bound that sizes
   Prince (DOP853, 12 stages; the tableau of :class:`scipy.integrate.DOP853`) on the model's
   own CasADi right-hand side (``dynamics`` for a field in S1's frame, ``dynamics_lab`` for
   a lab field; nothing of the physics is written here). Its stability region holds the
-  disc |hλ| ≤ 6.3 of the left half-plane (``STABILITY_RADIUS``).
+  disc |hλ| ≤ 5.9 of the left half-plane (``STABILITY_RADIUS``).
 * **Field.** A substep's column q = (h, H, Ḣ, reset, z₀): the field at stage i is
   H + c_i h Ḣ (piecewise constant: Ḣ = 0; piecewise linear between samples: the slope);
   with reset = 1 the substep starts from z₀ instead of the carried state (independent steps
@@ -39,10 +39,10 @@ Frame = Literal["body", "lab"]
 
 ORDER: int = int(DOP853.order)
 """Order of the scheme's solution (8): the step-doubling estimate divides by 2^ORDER − 1."""
-STABILITY_RADIUS: float = 6.3
-"""|hλ| within which the scheme is stable in every direction of the left half-plane (its
-stability function, computed from the tableau: |R(z)| ≤ 1 up to |z| = 6.27–6.77 from the
-imaginary to the negative real axis)."""
+STABILITY_RADIUS: float = 5.9
+"""|hλ| within which the scheme is stable in every direction of the left half-plane: its
+stability function |R(z)| = |1 + z bᵀ(I − zA)⁻¹1|, from the tableau, stays ≤ 1 up to |z| = 5.96
+on the imaginary axis, 6.27–6.77 in between and 6.39 on the negative real axis."""
 HEAD_ROWS: int = 6
 """Rows of a substep's column before z₀: h, H (2), Ḣ (2), reset; the column has HEAD_ROWS + nx."""
 CHUNK_SUBSTEPS: int = 8192
@@ -239,19 +239,19 @@ def call_chunk(funcs: ChunkFunctions, z: np.ndarray, Q: np.ndarray) -> np.ndarra
 
 __all__ = [
     "CHUNK_SUBSTEPS",
-    "ChunkFunctions",
+    "HEAD_ROWS",
     "JIT_COMPILER",
     "JIT_FLAGS",
     "ORDER",
-    "HEAD_ROWS",
     "SMALL_CHUNK_SUBSTEPS",
     "STABILITY_RADIUS",
+    "ChunkFunctions",
     "Stiffness",
+    "call_chunk",
     "chunk_functions",
     "clear_caches",
     "is_compiled_cached",
     "key_of",
-    "call_chunk",
     "stiffness",
     "substep_function",
 ]

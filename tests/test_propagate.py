@@ -27,7 +27,13 @@ import pytest
 
 from models import SwimmerParams, build_model
 from models.frames import body_to_lab
-from models.propagate import DEFAULT_TOL, PropagationResult, propagate, propagate_nd, propagate_steps
+from models.propagate import (
+    DEFAULT_TOL,
+    PropagationResult,
+    propagate,
+    propagate_nd,
+    propagate_steps,
+)
 from models.simulate import simulate, simulate_nd, simulate_steps
 from models.swimmer import SwimmerModel
 
@@ -37,7 +43,7 @@ REF_RTOL: float = 1e-12
 CHECK_RTOL: float = 1e-13
 """The tighter CVODES run where the reference's own error matters."""
 OVERESTIMATE_MAX: float = 30.0
-"""The estimate may exceed the true error by at most this factor: measured 1.3–20 on these cases
+"""The estimate may exceed the true error by at most this factor: measured 1.7–19 on these cases
 (6× typically, models.propagate.ERROR_SAFETY)."""
 GAIT_CYCLES: int = 20
 """Cycles of the gait check, as the gait verification runs them (ocp/gait.py)."""
@@ -116,7 +122,7 @@ def test_gait_twenty_cycles_lab_frame(paper_params: SwimmerParams, paper_model: 
     res = propagate(paper_params, Z0_phys, t_s, H_mT, frame="lab")
     ref = simulate(paper_params, Z0_phys, t_s, H_mT, frame="lab", rtol=REF_RTOL, atol=REF_RTOL * 1e-2)
     sc = paper_params.scales
-    nd = lambda Z: np.column_stack([Z[:, :2] / sc.length_um, Z[:, 2:]])  # noqa: E731 - ℓ for the state norm
+    nd = lambda Z: np.column_stack([Z[:, :2] / sc.length_um, Z[:, 2:]])
     assert res.success
     true = float(np.max(np.abs(nd(res.Z) - nd(ref.Z))))
     assert true <= res.error_estimate <= OVERESTIMATE_MAX * true
@@ -377,3 +383,33 @@ def test_benchmark_quick_run(tmp_path: FsPath) -> None:
             if "error_estimate_um" in r:
                 assert r["max_error_um"] <= r["error_estimate_um"]
     assert data["compile"][0]["warm"]["note"] == "loaded from the cache" or not data["compile"][0]["cold"]["compiled"]
+
+
+def test_scheme_order_and_stability_disc(paper_model: SwimmerModel) -> None:
+    """The substep Function is the 8th-order DOP853 step: on a smooth interval, halving the
+    substep divides the differences of successive runs by about 2^8 (the truth is the order of
+    the tableau); its stability function |R(z)| = |1 + z bᵀ(I − zA)⁻¹1| stays ≤ 1 on the disc
+    the constants rely on, and the coarse substeps stay inside it."""
+    from scipy.integrate import DOP853
+
+    from models.propagate import COARSE_STEP_RATE
+    from models.stepping import HEAD_ROWS, STABILITY_RADIUS, call_chunk, chunk_functions
+
+    funcs = chunk_functions(paper_model, "body", False)
+    z0 = np.array([0.0, 0.0, 0.3, 0.1, 0.7])
+
+    def run(n: int) -> np.ndarray:
+        Q = np.zeros((HEAD_ROWS + paper_model.nx, n))
+        Q[0], Q[1], Q[2] = 0.6 / n, 0.05, 0.02
+        return call_chunk(funcs, z0, Q)[:, -1]
+
+    Z = [run(n) for n in (8, 16, 32)]
+    ratio = np.max(np.abs(Z[0] - Z[1])) / np.max(np.abs(Z[1] - Z[2]))
+    assert 2.0**7.5 < ratio < 2.0**8.5
+    A, b = DOP853.A, DOP853.B
+    ones = np.ones(b.size)
+    for angle in np.linspace(math.pi / 2, math.pi, 31):
+        z = STABILITY_RADIUS * complex(math.cos(angle), math.sin(angle))
+        R = 1.0 + z * b @ np.linalg.solve(np.eye(b.size) - z * A, ones)
+        assert abs(R) <= 1.0 + 1e-9
+    assert COARSE_STEP_RATE < STABILITY_RADIUS
