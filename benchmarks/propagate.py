@@ -1,5 +1,6 @@
 """Re-simulation speed: the propagator (models.propagate) against CVODES (models.simulate).
 
+``python -m benchmarks propagate`` (the section of :mod:`benchmarks.registry`) or
 ``python -m benchmarks.propagate`` re-simulates three committed results with both:
 
 * ``long_line``: the 10 ℓ move, ``results/long_line/longrange.csv``, 36 635 lab-frame field
@@ -195,6 +196,29 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
     return data
 
 
+def format_report(data: dict[str, Any]) -> str:
+    """The figures as text tables (one per case, then the set-up and the target)."""
+    L = ["Re-simulation: the propagator (models.propagate) against CVODES (models.simulate)"]
+    for case in data["cases"]:
+        L.append(f"{case['case']}: {case['intervals']} intervals over {case['horizon_tau']:.1f} τ, {case['frame']} frame")
+        L.append(f"  {'method':<34s} {'CPU s':>8s} {'wall s':>8s} {'error nm':>10s} {'estimate nm':>12s}")
+        for r in case["runs"]:
+            err = f"{r['max_error_um'] * NM_PER_UM:10.3g}" if "max_error_um" in r else f"{'-':>10s}"
+            est = f"{r['error_estimate_um'] * NM_PER_UM:12.3g}" if "error_estimate_um" in r else f"{'':>12s}"
+            L.append(f"  {r['method']:<34s} {r['cpu_s']:8.2f} {r['wall_s']:8.2f} {err} {est}")
+    for c in data["compile"]:
+        for label in ("cold", "warm"):
+            if label in c:
+                x = c[label]
+                L.append(f"  compile {c['frame']} {label}: {x['wall_s']:.2f} s wall, {x['compiler_cpu_s']:.2f} s CPU in the compiler ({x['note']})")
+        if "stiffness_bound_cpu_s" in c:
+            L.append(f"  stiffness bound {c['frame']}: {c['stiffness_bound_cpu_s']:.3f} s CPU")
+    for t in data["targets"]:
+        L.append(f"  [{'met' if t['met'] else 'MISSED'}] {t['target']}: {t['measured_cpu_s']:.2f} s CPU, "
+                 f"estimate {t['error_estimate_nm']:.3g} nm, true {t['true_error_nm']:.3g} nm")
+    return "\n".join(L) + "\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: ``python -m benchmarks.propagate [--quick] [--out PATH]``."""
     ap = argparse.ArgumentParser(prog="python -m benchmarks.propagate", description=__doc__.splitlines()[0])
@@ -202,11 +226,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--out", default=None, help=f"JSON output (default {DEFAULT_OUT}; --quick writes nothing unless given)")
     args = ap.parse_args(argv)
     data = run(quick=args.quick, log=lambda s: print(s, flush=True))
-    for t in data["targets"]:
-        print(f"[{'met' if t['met'] else 'MISSED'}] {t['target']}: {t['measured_cpu_s']:.2f} s CPU, "
-              f"estimate {t['error_estimate_nm']:.3g} nm, true {t['true_error_nm']:.3g} nm")
+    report = format_report(data)
+    print(report, end="")
     out = args.out if args.out is not None else (None if args.quick else DEFAULT_OUT)
     if out is not None:
+        data["report"] = report
         atomic_write_text(FsPath(out), to_json(data))
         print(f"wrote {out}")
     return 0
