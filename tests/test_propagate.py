@@ -46,7 +46,7 @@ OVERESTIMATE_MAX: float = 30.0
 """The estimate may exceed the true error by at most this factor: measured 1.7–19 on these cases
 (6× typically, models.propagate.ERROR_SAFETY)."""
 GAIT_CYCLES: int = 20
-"""Cycles of the gait check, as the gait verification runs them (ocp/gait.py)."""
+"""Cycles of the gait check, as the gait verification runs them (ocp/gait/verify.py)."""
 LONG_ROWS: int = 1000
 """Field rows of the long move used here (of 36 635): 220 τ, a test of about two seconds."""
 PERTURBATION: float = 1.1
@@ -97,7 +97,7 @@ def _check(res: PropagationResult, ref: np.ndarray, ref_error: float = 0.0) -> f
 @pytest.fixture(scope="module")
 def gait_fields(paper_params: SwimmerParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The fastest 50 mT gait repeated GAIT_CYCLES times in the lab: (t s, Z0 physical, rows mT);
-    cycle k applies r_{kΔθ} H_start, as ocp/gait.py builds its open-loop field."""
+    cycle k applies r_{kΔθ} H_start, as ocp/gait/verify.py (cycle_fields) builds its open-loop field."""
     rows = _csv("gaits/table_50mT/fastest.csv")
     lib = json.loads((RESULTS / "gaits/table_50mT/library.json").read_text(encoding="utf-8"))
     turn = next(g["turn_rad"] for g in lib["gaits"] if g["name"] == "fastest")
