@@ -62,6 +62,8 @@ SCHEME: str = "DOP853 (8th order), substeps from the local stiffness, error by s
 """What judged a trajectory, as recorded in results."""
 PROPAGATOR: str = "models.propagate"
 """The propagator's name in records (beside "cvodes")."""
+ABOVE_TOLERANCE: str = "above_tolerance"
+"""Status of a run integrated to its end whose error estimate stayed above its tolerance."""
 DEFAULT_TOL: float = 1e-4
 """Default bound on the estimated global error of the state (ℓ and rad): a tenth of the
 verdict's re-simulation tolerance, 1e-3 ℓ, so the propagator's own error cannot flip a verdict."""
@@ -349,7 +351,7 @@ def _result_nd(grid: np.ndarray, z0: np.ndarray, K: int, out: _Outcome, tol: flo
         message = budget_note or f"non-finite or blown-up state (beyond {BLOWUP_LIMIT:g}) after t = {grid[bad]:.6g}"
     estimate = float(np.max(err[~np.isnan(err)], initial=0.0))
     if status == "completed" and estimate > tol:
-        status, message = "above_tolerance", f"error estimate {estimate:.3g} above tol {tol:.3g} {out.note}"
+        status, message = ABOVE_TOLERANCE, f"error estimate {estimate:.3g} above tol {tol:.3g} {out.note}"
     return PropagationResult(
         grid, Z, status == "completed", status, message, t_fail, estimate,
         float(np.max(point[~np.isnan(point)], initial=0.0)), err, tol,

@@ -40,13 +40,12 @@ from models.params import SwimmerParams
 from models.swimmer import SwimmerModel, as_model
 from ocp.problem import Problem
 from ocp.solution import D_along, Solution
+from models.propagate import ABOVE_TOLERANCE as RESIM_IMPRECISE
 from ocp.verdict import (
     DEFAULT_TOL_ELL,
     FIELD_FINITE_MT,
     GROWTH_WARN,
-    RESIM_ATOL,
     RESIM_PROPAGATOR,
-    RESIM_RTOL,
     SAME_TIME_REL,
     Sensitivity,
     Verdict,
@@ -87,18 +86,28 @@ def _energy(u: np.ndarray, H: np.ndarray, control: str) -> float:
     return float(np.sum(0.5 * (sq[1:] + sq[:-1]) * np.diff(u)))
 
 
+RESIM_ERROR_SHARE: float = 0.1
+"""The largest share of the verdict's tolerance the re-simulation's own error estimate may
+take: above it the re-simulation cannot judge the plan (the propagator aims at RESIM_TOL, a
+tenth of the default tolerance)."""
+
+
 def resimulate(sol: Solution, model: SwimmerModel | None = None) -> Solution:
-    """The Solution's fields re-simulated with CVODES from its initial state, on
-    :func:`comparison_times` (a Solution of method "resim"; its status is the
-    integrator's, and rows after an integrator failure are NaN)."""
+    """The Solution's fields re-simulated (:func:`ocp.verdict.resimulate_fields`) from its
+    initial state, on :func:`comparison_times` (a Solution of method "resim"; its status is
+    the propagator's, rows after a failure are NaN; ``stats["error_point_um"]`` is the
+    propagator's own error estimate of the tracked point). A run whose error estimate stayed
+    above the propagator's tolerance ("above_tolerance") is complete: the verdict decides
+    with its estimate."""
     m = as_model(sol.params if model is None else model, "model")
     u = comparison_times(sol)
     H = _fields_on(sol, u)
     kind = "pwc" if sol.control == "piecewise_constant" else "pwl"
     res = resimulate_fields(m, sol.Z[0], u, H, frame="body", kind=kind)
     p_ref = sol.path.sample(u) if sol.path is not None else None
-    stats: dict[str, Any] = {"of": sol.method, "rtol": RESIM_RTOL, "atol": RESIM_ATOL, "integrator": "cvodes",
-                             "propagator": RESIM_PROPAGATOR}
+    rec = res.record()
+    rec["error_point_um"] = rec.pop("error_point")  # the physical wrapper's: μm
+    stats: dict[str, Any] = {"of": sol.method, **rec}
     if res.message:
         stats["message"] = res.message
     if res.t_fail is not None:
@@ -111,7 +120,7 @@ def resimulate(sol: Solution, model: SwimmerModel | None = None) -> Solution:
         H=H,
         D=D_along(m, res.Z),
         status=res.status,
-        success=bool(res.success),
+        success=bool(res.success) or res.status == RESIM_IMPRECISE,
         control=sol.control,
         p_ref=p_ref,
         path=sol.path,
@@ -247,11 +256,18 @@ def judge(
     m = as_model(params if model is None else model, "model")
     rs = resimulate(sol, m)
     sens = open_loop_growth(sol, m) if sensitivity else None
+    own = {"propagator": str(rs.stats.get("propagator", RESIM_PROPAGATOR)),
+           "propagator_error_um": float(rs.stats.get("error_point_um", math.nan))}
     if not rs.success:
         t_fail = rs.stats.get("t_fail_s", math.nan)
         reason = f"unverified: the re-simulation failed at t = {t_fail:.4g} s ({rs.stats.get('message', rs.status)})"
         return Verdict(False, reason, "integrator", _unverified_hint("integrator", sens, sol), **base, resim=rs,
-                       resim_status=rs.status, sensitivity=sens)
+                       resim_status=rs.status, sensitivity=sens, **own)
+    if not own["propagator_error_um"] <= RESIM_ERROR_SHARE * tol:
+        reason = (f"unverified: the re-simulation's own error estimate, {own['propagator_error_um']:.3g} um, is above "
+                  f"{RESIM_ERROR_SHARE:g} of the tolerance {tol:.3g} um: it cannot judge the plan")
+        return Verdict(False, reason, "integrator", _unverified_hint("integrator", sens, sol), **base, resim=rs,
+                       resim_status=rs.status, sensitivity=sens, **own)
     max_dev, t_dev = deviation_um(sol, rs)
     state_dev = np.abs(rs.Z - sol.sample(rs.t))
     state_dev[:, :2] /= ell
@@ -262,6 +278,7 @@ def judge(
         "resim": rs,
         "resim_status": rs.status,
         "sensitivity": sens,
+        **own,
     }
     failures: list[tuple[str, str]] = []
     if max_dev > tol:

@@ -26,7 +26,7 @@ repeat until the whole-horizon re-simulation stays within the tolerance.
 * Stop: the whole-horizon check passes (verified), a round fails, MAX_ROUNDS rounds, or
   the element cap MAX_ELEMENT_FACTOR × the first grid's.
 
-The one-step checks use CVODES at ONE_STEP_RTOL (they rank intervals); the stopping test
+The one-step checks use the propagator at ONE_STEP_TOL (they rank intervals); the stopping test
 is the verdict's whole-horizon re-simulation (:mod:`ocp.verdict`). This module knows
 nothing of Ipopt or of the verdict: ``ocp.solver`` hands it the functions that solve a
 round and judge a Solution.
@@ -41,10 +41,10 @@ from typing import Any
 
 import numpy as np
 
-from models.simulate import simulate_steps
 from models.swimmer import SwimmerModel
 from ocp.collocation import Grid
 from ocp.solution import Solution
+from ocp.verdict import resimulate_steps_nd
 
 BUDGET_SHARE: float = 32.0
 """Interval k is refined when its one-step error exceeds BUDGET_SHARE · tol / N (see the
@@ -63,11 +63,9 @@ SKIP_WHOLE_FACTOR: float = 4.0
 FALLBACK_QUANTILE: float = 0.8
 """When no interval is above its share but the whole horizon still fails, the intervals
 above this quantile of e_k are refined."""
-ONE_STEP_RTOL: float = 1e-8
-"""CVODES relative tolerance of the one-step checks."""
-ONE_STEP_ATOL: float = 1e-10
-"""CVODES absolute tolerance of the one-step checks (ℓ, rad): four decades below the
-smallest per-interval threshold used (1e-3 ℓ · 32 / N at N ≤ 3000)."""
+ONE_STEP_TOL: float = 1e-10
+"""Error bound of the one-step checks (ℓ, rad; the propagator's own estimate): four decades
+below the smallest per-interval threshold used (1e-3 ℓ · 32 / N at N ≤ 3000)."""
 MU_INIT: float = 1e-6
 """Ipopt's barrier start on a refinement round (warm-started: 2-4 iterations per round
 on the benchmark, against 30-60 from rest)."""
@@ -93,7 +91,7 @@ def one_step_errors(sol: Solution, model: SwimmerModel) -> np.ndarray:
     T = sol.horizon_s / sc.time_s
     hk = T / grid.N
     H = np.asarray(sol.stats["H_control_mT"], dtype=float) / sc.field_mT
-    Zf = simulate_steps(model, Z[starts], np.arange(grid.N) * hk, hk, H, rtol=ONE_STEP_RTOL, atol=ONE_STEP_ATOL)
+    Zf = resimulate_steps_nd(model, Z[starts], hk, H, tol=ONE_STEP_TOL)
     dev = Zf - Z[ends]
     p = Z[:, :2]
     # L_k: the largest distance of the plan's point, from the end of interval k on, to its position there

@@ -54,6 +54,7 @@ STATS_IN_SUMMARY: tuple[str, ...] = (
     "resim_end_miss_um",
     "resim_tol_um",
     "resim_status",
+    "resim_propagator_error_um",
     "open_loop_growth",
     "open_loop_growth_from_s",
     "open_loop_growth_to_s",

@@ -20,7 +20,8 @@ Two measures are defined here once, for every kind:
 
 * re-simulation: :func:`resimulate_fields` (physical units) / :func:`resimulate_fields_nd`,
   the one entry point by which a saved or planned field is replayed on the model, body or lab
-  frame, piecewise constant or linear (CVODES at RESIM_RTOL today);
+  frame, piecewise constant or linear (the compiled propagator of :mod:`models.propagate`,
+  with its own error estimate; CVODES in :mod:`models.simulate` is its reference);
 * open-loop growth: :func:`growth_of_transitions`, G = max_{s ≤ t} ‖Φ(t, s)‖₂ from the
   transition matrices of the linearisation along the result (see GROWTH_WARN).
 
@@ -37,7 +38,8 @@ from typing import Any
 
 import numpy as np
 
-from models.simulate import FieldKind, Frame, SimulationResult, simulate_nd
+from models.propagate import DEFAULT_TOL, PROPAGATOR, PropagationResult, propagate, propagate_nd, propagate_steps
+from models.simulate import FieldKind, Frame
 from models.swimmer import SwimmerModel
 from ocp.interrupts import check_stop
 
@@ -45,11 +47,6 @@ DEFAULT_TOL_ELL: float = 1e-3
 """Default tolerance of the verdict (units ℓ), also the default of ``Problem.resim_tol_um``:
 the default collocation grid was chosen as the cheapest whose re-simulated error on the
 benchmark problem stays below it."""
-RESIM_RTOL: float = 1e-10
-"""CVODES relative tolerance of the re-simulation."""
-RESIM_ATOL: float = 1e-12
-"""CVODES absolute tolerance of the re-simulation (ℓ, rad): the integration error is
-orders of magnitude below any tolerance the verdict is asked for."""
 SAME_TIME_REL: float = 1e-12
 """Times closer than this fraction of max(τ, T) are one re-simulation output time (a Radau
 element's last collocation point and the next element's start)."""
@@ -76,13 +73,12 @@ FIELD_FINITE_MT: float = 1e12
 
 VERDICT_KINDS: tuple[str, ...] = ("plan", "gait", "move")
 """What a Verdict judges: a Solution's plan, a periodic gait, a long move."""
-RESIM_PROPAGATOR: str = "cvodes (rtol 1e-10)"
-"""The propagator behind :func:`resimulate_fields` (recorded in every Verdict)."""
-RESIM_CHUNK_INTERVALS: int = 2000
-"""Field intervals re-simulated per integrator call: a long horizon is cut into such chunks
-so that a stop request is honoured within a second or two (CVODES takes ~0.5-3 ms per
-interval at RESIM_RTOL); a chunk's start is the last state of the one before, and CVODES
-restarts at every field switch anyway, so the cut changes nothing but where it restarts."""
+RESIM_PROPAGATOR: str = PROPAGATOR
+"""The propagator behind :func:`resimulate_fields` (recorded in every Verdict): the compiled
+DOP853 of :mod:`models.propagate` (CVODES, :mod:`models.simulate`, is its reference in the tests)."""
+RESIM_TOL: float = DEFAULT_TOL
+"""Bound on the propagator's own estimated error (ℓ and rad): 1e-4, a tenth of the verdict's
+default tolerance DEFAULT_TOL_ELL, so the re-simulation's error never decides a verdict."""
 
 
 @dataclass(frozen=True)
@@ -135,8 +131,7 @@ class Verdict:
             heading feedback" or "rejected"; a move's "followed" or "not followed").
         details: kind-specific figures (JSON-ready).
         propagator, propagator_error_um: what re-simulated, and its own error estimate (μm;
-            NaN where the propagator gives none: CVODES at RESIM_RTOL is far below any
-            tolerance asked for).
+            NaN where none was computed).
     """
 
     verified: bool
@@ -207,6 +202,8 @@ class Verdict:
             "verdict_tube_um": self.tube_um,
             "verdict_target_um": self.target_um,
             "resim_status": self.resim_status,
+            "resim_propagator": self.propagator,
+            "resim_propagator_error_um": self.propagator_error_um,
             "verdict_check": self.failed_check,
             "verdict_hint": self.hint,
         }
@@ -227,48 +224,37 @@ class Verdict:
 
 # ---- the one re-simulation entry point ---------------------------------------------------
 def resimulate_fields_nd(model: SwimmerModel, Z0: np.ndarray, t: np.ndarray, H: np.ndarray, *, frame: Frame = "body",
-                         kind: FieldKind = "pwc") -> SimulationResult:
+                         kind: FieldKind = "pwc", tol: float = RESIM_TOL) -> PropagationResult:
     """Replay field samples ``H`` (H₀) on ``model`` from ``Z0`` (ℓ, rad) at the times ``t`` (τ):
     piecewise constant (row k on [t_k, t_{k+1})) or linear, in S1's frame or the lab frame;
-    the states at ``t`` (a failed integration is reported, not raised).
+    the states at ``t``, with the propagator's own error estimate (``error_point``, ℓ). A
+    failed integration, or one whose error estimate stays above ``tol``, is reported (success
+    False, the status and message say which), not raised.
 
-    Long horizons are replayed RESIM_CHUNK_INTERVALS intervals at a time, each chunk started
-    from the last state of the one before, with a stop request honoured between chunks
+    The one propagator (:func:`models.propagate.propagate_nd`, compiled where it pays), in
+    chunks of its compiled calls with a stop request honoured between them
     (:func:`ocp.interrupts.check_stop`)."""
-    t = np.asarray(t, dtype=float).ravel()
-    H = np.asarray(H, dtype=float)
-    K = t.size - 1
-    if K <= RESIM_CHUNK_INTERVALS:
-        return simulate_nd(model, Z0, t, H, frame=frame, kind=kind, rtol=RESIM_RTOL, atol=RESIM_ATOL)
-    Z = np.full((t.size, model.nx), np.nan)
-    z = np.asarray(Z0, dtype=float).ravel()
-    Z[0] = z
-    for a in range(0, K, RESIM_CHUNK_INTERVALS):
-        b = min(a + RESIM_CHUNK_INTERVALS, K)
-        check_stop("a re-simulation")
-        rows = H[a:b] if kind == "pwc" else H[a : b + 1]
-        part = simulate_nd(model, z, t[a : b + 1], rows, frame=frame, kind=kind, rtol=RESIM_RTOL, atol=RESIM_ATOL)
-        Z[a + 1 : b + 1] = part.Z[1:]
-        if not part.success:
-            return SimulationResult(t, Z, False, part.status, part.message, part.t_fail)
-        z = part.Z[-1]
-    return SimulationResult(t, Z, True, "completed")
+    return propagate_nd(model, Z0, t, H, frame=frame, kind=kind, tol=tol, on_chunk=_stop_between_chunks)
+
+
+def _stop_between_chunks(done: int, total: int) -> None:
+    check_stop("a re-simulation")
 
 
 def resimulate_fields(model: SwimmerModel, Z0: np.ndarray, t_s: np.ndarray, H_mT: np.ndarray, *, frame: Frame = "body",
-                      kind: FieldKind = "pwc") -> SimulationResult:
-    """:func:`resimulate_fields_nd` in physical units: Z0 in μm and rad, t in s, H in mT."""
-    sc = model.params.scales
-    z0 = np.asarray(Z0, dtype=float).ravel().copy()
-    if z0.shape != (model.nx,):
-        raise ValueError(f"Z0 must have {model.nx} entries, got {z0.shape[0]}")
-    z0[:2] /= sc.length_um
-    t = np.asarray(t_s, dtype=float).ravel()
-    res = resimulate_fields_nd(model, z0, t / sc.time_s, np.asarray(H_mT, dtype=float) / sc.field_mT, frame=frame, kind=kind)
-    Z = res.Z.copy()
-    Z[:, :2] *= sc.length_um
-    t_fail = None if res.t_fail is None else res.t_fail * sc.time_s
-    return SimulationResult(t, Z, res.success, res.status, res.message, t_fail)
+                      kind: FieldKind = "pwc", tol: float = RESIM_TOL) -> PropagationResult:
+    """:func:`resimulate_fields_nd` in physical units: Z0 in μm and rad, t in s, H in mT; the
+    result's ``error_point`` in μm."""
+    return propagate(model, Z0, t_s, H_mT, frame=frame, kind=kind, tol=tol, on_chunk=_stop_between_chunks)
+
+
+def resimulate_steps_nd(model: SwimmerModel, Z_starts: np.ndarray, h: np.ndarray | float, H: np.ndarray, *,
+                        frame: Frame = "body", tol: float = RESIM_TOL) -> np.ndarray:
+    """Independent one-interval replays from given states (ℓ, rad) over h (τ) under constant
+    fields H (H₀): the end states (K, nx), NaN rows where a step failed. One-step checks of a
+    plan (:mod:`ocp.refine`) use them: each step starts from the plan's own state."""
+    check_stop("a re-simulation")
+    return propagate_steps(model, Z_starts, h, H, frame=frame, tol=tol).Z
 
 
 # ---- the one open-loop growth measure ------------------------------------------------------
@@ -325,9 +311,9 @@ __all__ = [
     "DEFAULT_TOL_ELL",
     "FIELD_FINITE_MT",
     "GROWTH_WARN",
-    "RESIM_ATOL",
     "RESIM_PROPAGATOR",
-    "RESIM_RTOL",
+    "RESIM_TOL",
+    "resimulate_steps_nd",
     "SAME_TIME_REL",
     "Sensitivity",
     "VERDICT_KINDS",

@@ -192,11 +192,27 @@ nlp.IterationCallback.eval = _slow
 from scenarios.__main__ import main
 sys.exit(main(sys.argv[1:]))
 """
+SLOW_RESIM_S: float = 0.3
+"""Sleep between two compiled calls of the propagator in the verification case: the short
+move's final re-simulation takes well under a second with the compiled propagator, too short
+to be hit by a signal sent on its first progress line; slowed, it lasts seconds (the sleep is
+where the propagator checks for a stop request)."""
+SLOW_RESIM = f"""
+import sys, time
+from ocp import verdict
+_check = verdict._stop_between_chunks
+def _slow(done, total):
+    time.sleep({SLOW_RESIM_S})
+    return _check(done, total)
+verdict._stop_between_chunks = _slow
+from scenarios.__main__ import main
+sys.exit(main(sys.argv[1:]))
+"""
 PLAIN = "import sys\nfrom scenarios.__main__ import main\nsys.exit(main(sys.argv[1:]))\n"
 PHASES: dict[str, tuple[str, str]] = {
     "planning": ("cycle-scale plan: Ipopt iteration 0", SLOW_IPOPT),
     "correction": ("correction: ", PLAIN),
-    "verification": ("verification: the final field re-simulated: ", PLAIN),
+    "verification": ("verification: the final field re-simulated: ", SLOW_RESIM),
 }
 """Per phase: the progress line on which the signal is sent, and the program run."""
 RUN_TIMEOUT_S: float = 600.0

@@ -42,6 +42,11 @@ from scenarios.__main__ import EXIT_UNVERIFIED, main
 
 DATA = FsPath(__file__).resolve().parent / "data"
 UNVERIFIED_CASES = sorted(p.stem for p in DATA.glob("unverified_*.toml"))
+REFERENCE_RTOL: float = 1e-13
+"""CVODES's tolerance for the second code path's reference on the unstable plans."""
+REFERENCE_REL_ERROR: float = 1e-8
+"""Relative error of that reference at the end of the unstable plans (measured against runs
+converged to 1e-11: 8e-9)."""
 LINE_T_TAU: float = 100.0
 """Horizon of the 'line' scenario's path (τ)."""
 
@@ -75,11 +80,19 @@ def test_unstable_plans_end_unverified_with_exit_3(
     dev = np.linalg.norm(rs.Z[:, :2] - plan.sample(rs.t)[:, :2], axis=1)
     assert float(dev.max()) == pytest.approx(oc["resim_error_um"], rel=1e-6)
     assert float(rs.t[np.argmax(dev)]) == pytest.approx(oc["resim_error_t_s"], rel=1e-9)
-    # and by a second call of models.simulate on the plan's own grid (outputs at the mesh
-    # times only): the tracked point ends as far from the plan as the saved re-simulation says
-    again = simulate(plan.params, plan.Z[0], plan.t, plan.H[:-1], frame="body", kind="pwc")
+    # and by a second code path, CVODES (models.simulate) on the plan's own grid (outputs at the
+    # mesh times only): the tracked point ends as far from the plan as the saved re-simulation
+    # says, within the propagator's own error estimate plus CVODES's. The plan amplifies every
+    # error (growth above 1e13): CVODES at its default rtol 1e-10 ends 1.2e-5 um off the
+    # converged end on the r5_100tau circle, the propagator 8e-7 um within its estimate, so the
+    # reference is CVODES at rtol 1e-13 (8e-9 relative from the converged end there)
+    again = simulate(plan.params, plan.Z[0], plan.t, plan.H[:-1], frame="body", kind="pwc",
+                     rtol=REFERENCE_RTOL, atol=REFERENCE_RTOL * 1e-2)
     assert again.success
-    np.testing.assert_allclose(again.Z[-1, :2], rs.Z[-1, :2], rtol=0, atol=1e-6 * max(1.0, float(np.abs(rs.Z[-1, :2]).max())))
+    scale = max(1.0, float(np.abs(rs.Z[-1, :2]).max()))
+    np.testing.assert_allclose(again.Z[-1, :2], rs.Z[-1, :2], rtol=0,
+                               atol=rs.stats["error_point_um"] + REFERENCE_REL_ERROR * scale)
+    assert rs.stats["error_point_um"] < 1e-3 * oc["resim_error_um"]  # the estimate is far below what it judges
     if with_figures:
         # the figures say it: the snapshot title names the verdict, the re-simulation is drawn
         fig = plots.snapshots(plan)

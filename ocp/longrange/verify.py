@@ -8,8 +8,7 @@ re-simulated tracked point stays within ε of the path as a curve
 the field-off tail), ends within ε of the path's end, and D ≥ δ at every sample.
 :func:`resimulate_lab` is the one place the long-range planner re-simulates a whole move: it
 cuts the horizon into calls of RESIM_CHUNK_INTERVALS field intervals, checks for a stop
-request between them and reports its progress (the verification of a 10 ℓ move is about a
-minute of CVODES). :func:`move_verdict` turns the figures of :class:`MoveCheck` into the
+request between them and reports its progress. :func:`move_verdict` turns the figures of :class:`MoveCheck` into the
 verdict record (:class:`ocp.verdict.Verdict`, kind "move").
 
 Physical units at this boundary (s, μm, rad, mT).
@@ -31,11 +30,12 @@ from ocp.progress import Progress
 from ocp.solution import D_along
 from ocp.verdict import Verdict, resimulate_fields
 
-RESIM_CHUNK_INTERVALS: int = 200
-"""Field intervals per CVODES call of a whole-move re-simulation: 1.5–2.5 ms an interval
-measured on the 50 mT moves (shared machine), so 0.3–0.5 s a call, well within the stop
-promise (ocp.interrupts.STOP_LATENCY_S = 5 s) even on a machine twice as loaded. A multiple of
-the stroke's intervals where that divides it, so the chunks are whole cycles."""
+RESIM_CHUNK_INTERVALS: int = 20_000
+"""Field intervals per call of a whole-move re-simulation (a progress line after each): the
+propagator behind the entry point honours a stop request between its own compiled calls
+(8 192 substeps, ~40 ms), so the chunks are only for the progress report; long ones let it
+run compiled (the 36 635 intervals of long_line in 1.25 s CPU instead of 47 s of CVODES). A
+multiple of the stroke's intervals where that divides it, so the chunks are whole cycles."""
 MOVE_STATES: tuple[str, str] = ("followed", "not followed")
 """The verdict record's ``state`` of a move."""
 HINTS: dict[str, str] = {
@@ -70,6 +70,7 @@ def resimulate_lab(model: SwimmerModel, Z0: np.ndarray, t_s: np.ndarray, H_lab_m
     Z = np.full((t_s.size, model.nx), np.nan)
     Z[0] = Z0
     meter = Progress(label, K, progress, "field intervals")
+    meter.tick(0, force=True)  # the phase starts (long moves fit in one or two calls)
     with stop_on_signals():
         z = np.asarray(Z0, dtype=float)
         for a in range(0, K, max(1, int(chunk))):
