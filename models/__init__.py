@@ -1,4 +1,6 @@
-"""The swimmer: parameters, units, the CasADi model, simulation and linearisation."""
+"""What the swimmer is and how it moves under a given field: parameters and units (params,
+units), the RFT model as CasADi Functions (swimmer), the small planar maths (frames), the fast
+propagator and the CVODES reference (propagate, stepping, simulate), linearisation, the compile cache."""
 
 from models.linearize import Linearisation, linearise
 from models.params import AlignedRestWarning, SwimmerParams

@@ -46,6 +46,7 @@ from ocp.verdict import (
     FIELD_FINITE_MT,
     GROWTH_WARN,
     RESIM_PROPAGATOR,
+    RESIM_TOL,
     SAME_TIME_REL,
     Sensitivity,
     Verdict,
@@ -92,18 +93,18 @@ take: above it the re-simulation cannot judge the plan (the propagator aims at R
 tenth of the default tolerance)."""
 
 
-def resimulate(sol: Solution, model: SwimmerModel | None = None) -> Solution:
+def resimulate(sol: Solution, model: SwimmerModel | None = None, tol: float = RESIM_TOL) -> Solution:
     """The Solution's fields re-simulated (:func:`ocp.verdict.resimulate_fields`) from its
     initial state, on :func:`comparison_times` (a Solution of method "resim"; its status is
     the propagator's, rows after a failure are NaN; ``stats["error_point_um"]`` is the
-    propagator's own error estimate of the tracked point). A run whose error estimate stayed
+    propagator's own error estimate of the tracked point; ``tol`` its error bound, ℓ and rad). A run whose error estimate stayed
     above the propagator's tolerance ("above_tolerance") is complete: the verdict decides
     with its estimate."""
     m = as_model(sol.params if model is None else model, "model")
     u = comparison_times(sol)
     H = _fields_on(sol, u)
     kind = "pwc" if sol.control == "piecewise_constant" else "pwl"
-    res = resimulate_fields(m, sol.Z[0], u, H, frame="body", kind=kind)
+    res = resimulate_fields(m, sol.Z[0], u, H, frame="body", kind=kind, tol=tol)
     p_ref = sol.path.sample(u) if sol.path is not None else None
     rec = res.record()
     rec["error_point_um"] = rec.pop("error_point")  # the physical wrapper's: μm
@@ -254,7 +255,8 @@ def judge(
         return Verdict(False, "unverified: the plan's states or fields are not finite", "plan",
                        "the solver returned a non-finite plan; try another --init", **base, resim_status="skipped: not finite")
     m = as_model(params if model is None else model, "model")
-    rs = resimulate(sol, m)
+    # the propagator aims at a tenth of the verdict's tolerance (at most its own default)
+    rs = resimulate(sol, m, tol=min(RESIM_TOL, RESIM_ERROR_SHARE * tol / ell))
     sens = open_loop_growth(sol, m) if sensitivity else None
     own = {"propagator": str(rs.stats.get("propagator", RESIM_PROPAGATOR)),
            "propagator_error_um": float(rs.stats.get("error_point_um", math.nan))}

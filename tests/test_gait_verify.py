@@ -17,12 +17,12 @@ import pytest
 from models.swimmer import SwimmerModel
 from ocp.gait import VERIFY_RTOL, CycleGuess, Gait, GaitProblem, gait_judgement, verify_gait
 from ocp.gait.verify import VERIFY_BATCH_CYCLES, cycle_fields, resimulate_cycles
-from ocp.verdict import resimulate_fields_nd
+from ocp.verdict import RESIM_TOL, resimulate_fields_nd
 
-BATCH_TOL = 1e-7
-"""Two CVODES integrations (rtol 1e-10, atol 1e-12) of the same field over ~10 cycles, one
-restarted at every batch boundary: each has an error ≲ 1e-8 on O(1) states, so they agree
-well within this."""
+BATCH_TOL = 2 * RESIM_TOL
+"""Batches of VERIFY_BATCH_CYCLES cycles against one integration of the same field: each run is
+within the propagator's tolerance RESIM_TOL of the true trajectory (its error estimate, checked
+against CVODES in tests/test_propagate.py, is kept below it), so they agree within twice that."""
 
 
 @pytest.mark.parametrize("which", ["straight_gait", "turning_gait"])

@@ -27,13 +27,22 @@ from ocp.gait.guess import CycleGuess, resample_pwc
 from ocp.gait.problem import GaitProblem
 from ocp.gait.record import Gait
 from ocp.gait.transcription import GaitNLP, build_gait_nlp
-from ocp.gait.verify import VERIFY_CYCLES, VERIFY_RTOL, gait_judgement, per_cycle_motion, resimulate_cycles, verify_gait
+from ocp.gait.verify import (
+    ONE_CYCLE_TOL,
+    VERIFY_CYCLES,
+    VERIFY_RTOL,
+    gait_judgement,
+    per_cycle_motion,
+    resimulate_cycles,
+    verify_gait,
+)
 from ocp.grid import Grid
 from ocp.interrupts import StopRequested, check_stop, stop_on_signals
 from ocp.nlp import IpoptOptions, NlpRun, run_nlp
 from ocp.solution import D_along
 from ocp.solver import ipopt_outcome
-from ocp.verdict import Verdict, resimulate_fields_nd
+from models.simulate import simulate_nd
+from ocp.verdict import Verdict
 
 DEFAULT_GAIT_GRID: Grid = Grid(N=40, degree=4, scheme="radau", elements=2, grading=4.0)
 """Grid of one cycle: 40 piecewise-constant field intervals, each cut into two Radau
@@ -153,8 +162,10 @@ class GaitSolver:
 
     def _guess(self, problem: GaitProblem, nlp: GaitNLP, guess: CycleGuess, lbx: np.ndarray, ubx: np.ndarray) -> np.ndarray:
         """Decision vector from a guess: its field resampled onto the grid, the period put
-        into the bounds, the states of one cycle re-simulated at the field switches
-        (CVODES) and interpolated linearly onto the mesh and collocation points."""
+        into the bounds, the states of one cycle simulated at the field switches (CVODES,
+        models.simulate: a start, not a check, kept on the integrator the committed libraries
+        were built with; see :meth:`_guess_direction`) and interpolated linearly onto the mesh
+        and collocation points."""
         lay = nlp.layout
         N = lay.N
         P = float(np.clip(guess.period, lbx[-1], ubx[-1]))
@@ -164,7 +175,7 @@ class GaitSolver:
         H = H * np.minimum(1.0, hmax_nd / np.maximum(norms, 1e-300))[:, None]
         z0 = np.concatenate([[0.0, 0.0, 0.0], guess.alpha_start])
         t_ctrl = np.linspace(0.0, P, N + 1)
-        res = resimulate_fields_nd(self.model, z0, t_ctrl, H, frame="lab", kind="pwc")
+        res = simulate_nd(self.model, z0, t_ctrl, H, frame="lab", kind="pwc")
         check_stop("the initial guess of a gait")  # a failure caused by a stop request is no result
         Zc = res.Z if res.success else np.tile(z0, (N + 1, 1))
         s_mesh = nlp.s_mesh
@@ -387,10 +398,15 @@ class GaitSolver:
                               turn_rad=float(g_nd[2]), length_um=self.params.length_um)
 
     def _guess_direction(self, guess: CycleGuess) -> float:
-        """Direction of travel (start frame, rad) of one cycle of the guess (CVODES)."""
+        """Direction of travel (start frame, rad) of one cycle of the guess, by CVODES
+        (models.simulate): a start, not a check of a plan. The free-direction solve is so
+        sensitive to its first direction (the optimum is nearly degenerate in it) that a 1e-8
+        change sends Ipopt to another optimum on the test gait, so the start stays the one the
+        committed libraries were built from."""
         n = guess.H_start.shape[0]
         z0 = np.concatenate([[0.0, 0.0, 0.0], guess.alpha_start])
-        Z, ok, msg = resimulate_cycles(self.model, np.linspace(0.0, guess.period, n + 1), guess.H_start, 0.0, z0, 1)
+        res = simulate_nd(self.model, z0, np.linspace(0.0, guess.period, n + 1), guess.H_start, frame="lab", kind="pwc")
+        Z, ok, msg = res.Z, bool(res.success), res.message
         if not ok:
             raise ValueError(f"the initial guess cannot be simulated ({msg}); give one with a field CVODES can follow")
         return float(math.atan2(Z[-1, 1], Z[-1, 0]))
@@ -453,7 +469,8 @@ class GaitSolver:
             Z_cycle = ver.pop("Z_cycle", None)
         elif finite:
             z_start = np.concatenate([[0.0, 0.0, 0.0], alpha0])
-            Z_one, ok, _ = resimulate_cycles(self.model, np.linspace(0.0, P, lay.N + 1), H, float(g_col[2]), z_start, 1)
+            Z_one, ok, _ = resimulate_cycles(self.model, np.linspace(0.0, P, lay.N + 1), H, float(g_col[2]), z_start, 1,
+                                             tol=ONE_CYCLE_TOL)
             Z_cycle = Z_one if ok else None
         Z_phys = None
         if Z_cycle is not None:

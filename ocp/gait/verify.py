@@ -26,7 +26,7 @@ import numpy as np
 from models.frames import rotation
 from models.swimmer import SwimmerModel
 from ocp.interrupts import check_stop
-from ocp.verdict import Verdict, resimulate_fields_nd
+from ocp.verdict import RESIM_TOL, Verdict, resimulate_fields_nd
 
 VERIFY_CYCLES: int = 20
 """Cycles of each verification re-simulation (from the start state and from rest)."""
@@ -55,15 +55,22 @@ def cycle_fields(H_start_nd: np.ndarray, turn: float, cycles: int, first: int = 
     return np.vstack([H_start_nd @ rotation(k * turn).T for k in range(first, first + cycles)])
 
 
+ONE_CYCLE_TOL: float = 1e-10
+"""Error bound of the propagator (ℓ, rad) on the one cycle a gait's rigid motion g is taken
+from: g is the gait's record, compared in the tests with the collocation to its grid error
+(~1e-9 ℓ for the test gaits); one cycle at this bound costs a few milliseconds."""
+
+
 def resimulate_cycles(
     model: SwimmerModel, t_cycle: np.ndarray, H_start_nd: np.ndarray, turn: float, Z0: np.ndarray, cycles: int,
-    first: int = 0,
+    first: int = 0, tol: float = RESIM_TOL,
 ) -> tuple[np.ndarray, bool, str]:
     """The open-loop lab field of cycles first … first+cycles−1 re-simulated from Z0
     (nondimensional; ``t_cycle`` the switch times of one cycle, 0 … P, row k of
     ``H_start_nd`` applied on [t_k, t_{k+1})), VERIFY_BATCH_CYCLES cycles per call with a
     stop check before each; returns (Z at every switch, success, message). A failed call
-    ends the run (the states so far are returned)."""
+    ends the run (the states so far are returned). ``tol``: the propagator's error bound (ℓ,
+    rad); the one cycle that defines a gait's g is taken at ONE_CYCLE_TOL."""
     P = float(t_cycle[-1])
     rows = [np.asarray(Z0, dtype=float)[None, :]]
     z = np.asarray(Z0, dtype=float)
@@ -73,7 +80,7 @@ def resimulate_cycles(
         k0 = first + done
         t = np.concatenate([[k0 * P]] + [(k0 + k) * P + t_cycle[1:] for k in range(batch)])
         check_stop("the re-simulation of a gait")
-        res = resimulate_fields_nd(model, z, t, cycle_fields(H_start_nd, turn, batch, k0), frame="lab", kind="pwc")
+        res = resimulate_fields_nd(model, z, t, cycle_fields(H_start_nd, turn, batch, k0), frame="lab", kind="pwc", tol=tol)
         check_stop("the re-simulation of a gait")  # a failure caused by a stop request is no result
         if not res.success:
             return np.vstack(rows), False, res.message
@@ -192,7 +199,7 @@ def verify_gait(
     out: dict[str, Any] = {"rtol": VERIFY_RTOL, "tail_cycles": VERIFY_TAIL}
     reasons: list[str] = []
     z_start = np.concatenate([[0.0, 0.0, 0.0], alpha_start])
-    Z, ok, msg = resimulate_cycles(model, t_cycle, H_start_nd, float(g_nd[2]), z_start, int(cycles))
+    Z, ok, msg = resimulate_cycles(model, t_cycle, H_start_nd, float(g_nd[2]), z_start, int(cycles), tol=ONE_CYCLE_TOL)
     Z_cycle = Z[: n + 1] if ok else None
     stroke = float(np.max(np.ptp(Z[: n + 1, 3:], axis=0))) if ok else 1.0
     if ok:
