@@ -193,18 +193,21 @@ from scenarios.__main__ import main
 sys.exit(main(sys.argv[1:]))
 """
 SLOW_RESIM_S: float = 0.3
-"""Sleep between two compiled calls of the propagator in the verification case: the short
-move's final re-simulation takes well under a second with the compiled propagator, too short
-to be hit by a signal sent on its first progress line; slowed, it lasts seconds (the sleep is
-where the propagator checks for a stop request)."""
+"""Sleep before each call of the final verification in that case, cut into calls of
+SLOW_RESIM_CHUNK intervals: the short move's verification takes well under a second with the
+compiled propagator, too short to be hit by a signal sent on its first progress line; slowed,
+it lasts ~10 s (the stop is honoured between the calls, as in a long move's verification)."""
+SLOW_RESIM_CHUNK: int = 200
+"""Field intervals per verification call in that case (5 cycles of the short move)."""
 SLOW_RESIM = f"""
 import sys, time
-from ocp import verdict
-_check = verdict._stop_between_chunks
-def _slow(done, total):
+from ocp.longrange import verify
+verify.RESIM_CHUNK_INTERVALS = {SLOW_RESIM_CHUNK}
+_resim = verify.resimulate_fields
+def _slow(*args, **kwargs):
     time.sleep({SLOW_RESIM_S})
-    return _check(done, total)
-verdict._stop_between_chunks = _slow
+    return _resim(*args, **kwargs)
+verify.resimulate_fields = _slow
 from scenarios.__main__ import main
 sys.exit(main(sys.argv[1:]))
 """

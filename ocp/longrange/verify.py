@@ -56,7 +56,7 @@ def chunk_size(n_intervals: int, chunk: int = RESIM_CHUNK_INTERVALS) -> int:
 
 
 def resimulate_lab(model: SwimmerModel, Z0: np.ndarray, t_s: np.ndarray, H_lab_mT: np.ndarray, *,
-                   chunk: int = RESIM_CHUNK_INTERVALS, label: str = "verification",
+                   chunk: int | None = None, label: str = "verification",
                    progress: Callable[[str], None] | None = None) -> SimulationResult:
     """The states (μm, rad) at the times t_s under the lab rows H_lab_mT (row k on
     [t_k, t_{k+1})), from Z0 (μm, rad), through the one re-simulation entry point, ``chunk``
@@ -67,6 +67,7 @@ def resimulate_lab(model: SwimmerModel, Z0: np.ndarray, t_s: np.ndarray, H_lab_m
     t_s = np.asarray(t_s, dtype=float)
     H = np.asarray(H_lab_mT, dtype=float)
     K = t_s.size - 1
+    chunk = RESIM_CHUNK_INTERVALS if chunk is None else chunk
     Z = np.full((t_s.size, model.nx), np.nan)
     Z[0] = Z0
     meter = Progress(label, K, progress, "field intervals")
